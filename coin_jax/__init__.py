@@ -7,7 +7,7 @@ The library never changes JAX's global configuration; enable float64 yourself wi
 
 from .arm import (Base, PlanarArm, arm_from_dict, load_arm, preset, preset_names, resolve_arm,
                   save_arm)
-from .coin import METHODS, coin_solve, warm_starts
+from .coin import METHODS, coin_solve, paper_warm_start, warm_starts
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
                          joint_positions, relative_to_absolute, wrap_angle)
 from .moment import moment_coefficients, tilting_moment, tilting_moment_direct
@@ -22,7 +22,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Base", "PlanarArm", "arm_from_dict", "load_arm", "preset", "preset_names", "resolve_arm",
-    "save_arm", "METHODS", "coin_solve", "warm_starts", "absolute_to_relative", "com_positions",
+    "save_arm", "METHODS", "coin_solve", "paper_warm_start", "warm_starts", "absolute_to_relative", "com_positions",
     "forward_kinematics", "jacobian", "joint_positions", "relative_to_absolute", "wrap_angle",
     "moment_coefficients", "tilting_moment", "tilting_moment_direct", "best_candidate",
     "feasible_seeds", "multistart_solve", "reaches_reference", "STATUS_LABELS", "Solution",

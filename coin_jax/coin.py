@@ -1,13 +1,15 @@
 """COIN online solve (paper II.C, II.F): rotated training posture -> Newton, batched.
 
 A target P lies on the circle R = |P| at beta = atan2(Py, Px). The training fit gives the
-global posture q*(R) on the x-axis; rotating every link by beta (q = q* + beta) puts the tip
-on P (eq 12-14), and Newton on the KKT system finishes from there.
+global posture q*(R) on a training ray at angle a; rotating every link by beta - a puts the
+tip on P (eq 12-14), and Newton on the KKT system finishes from there.
 
 Methods:
-  paper: one warm start, the training multipliers lam*(R) and the single degree-10 fit.
-  coin (default): the piecewise fit, and both mirror branches (q* and -q*, DESIGN.md fact 1)
-      as two candidates in the same batch; the best converged strict minimum wins. The
+  paper: the x-axis ray only, its single degree-10 fit, one warm start, and the training
+      multipliers lam*(R), as the paper does.
+  coin (default): the piecewise fits of all rays and their mirror images (ray a mirrored is
+      ray -a, with posture -q*: DESIGN.md fact 1); the `n_candidates` rays nearest to beta
+      are all tried in one batch and the lowest-eta converged strict minimum wins. The
       multipliers start from their least-squares estimate at the rotated posture.
 """
 
@@ -18,54 +20,82 @@ import jax.numpy as jnp
 import numpy as np
 
 from .arm import PlanarArm
+from .kinematics import wrap_angle
 from .multistart import best_candidate
 from .newton import SolverOptions, Solution, newton_solve
 from .problem import multiplier_estimate
 from .training import PolyFit, TrainingTable, evaluate_fit
 
 METHODS = ("coin", "paper")
+DEFAULT_CANDIDATES = 4
 
 
-def warm_starts(arm: PlanarArm, fit: PolyFit, targets, mirror: bool, paper_multipliers: bool):
+def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates: int):
     """Rotated training postures for targets (T, 2): q0 (T, C, n), lam0 (T, C, 2).
 
-    C = 2 with the mirror branch, else 1.
+    `fit` has a leading ray axis matching `directions` (D,). The candidates are the
+    C = n_candidates nearest of the 2D rays {a_d} and their mirrors {-a_d}.
     """
     n = arm.n
     radius = jnp.linalg.norm(targets, axis=-1)
     beta = jnp.arctan2(targets[:, 1], targets[:, 0])
-    sigma = jax.vmap(evaluate_fit, (None, 0))(fit, radius)
-    q_star, lam_star = sigma[:, :n], sigma[:, n:]
-    branches = [(q_star, lam_star)]
-    if mirror:
-        branches.append((-q_star, lam_star * jnp.array([1.0, -1.0])))
-    q0 = jnp.stack([q + beta[:, None] for q, _ in branches], 1)
-    if paper_multipliers:
-        lam0 = jnp.stack([lam for _, lam in branches], 1)  # lam := lam* (paper, before eq 16)
-    else:
-        lam0 = multiplier_estimate(arm, q0)
-    return q0, lam0
+    ray_angle = jnp.concatenate([directions, -directions])
+    ray_index = jnp.concatenate([jnp.arange(len(directions))] * 2)
+    ray_sign = jnp.concatenate([jnp.ones(len(directions)), -jnp.ones(len(directions))])
+    distance = jnp.abs(wrap_angle(beta[:, None] - ray_angle))
+    nearest = jnp.argsort(distance, axis=1)[:, :n_candidates]  # (T, C)
+
+    def posture(r, b, c):
+        fit_d = jax.tree_util.tree_map(lambda x: x[ray_index[c]], fit)
+        q_star = evaluate_fit(fit_d, r)[:n]
+        return ray_sign[c] * q_star + b - ray_angle[c]  # mirror, then rotate by beta - a
+
+    q0 = jax.vmap(jax.vmap(posture, (None, None, 0)))(radius, beta, nearest)
+    return q0, multiplier_estimate(arm, q0)
 
 
-@jax.jit(static_argnames=("mirror", "paper_multipliers", "options"))
-def _coin_batch(arm, fit, targets, mirror, paper_multipliers, options):
-    q0, lam0 = warm_starts(arm, fit, targets, mirror, paper_multipliers)
+def paper_warm_start(arm: PlanarArm, fit: PolyFit, targets):
+    """The paper's warm start: x-axis posture rotated by beta, lam := lam*(R) (before eq 16).
+    Returns q0 (T, 1, n), lam0 (T, 1, 2)."""
+    n = arm.n
+    sigma = jax.vmap(evaluate_fit, (None, 0))(fit, jnp.linalg.norm(targets, axis=-1))
+    beta = jnp.arctan2(targets[:, 1], targets[:, 0])
+    return (sigma[:, None, :n] + beta[:, None, None]), sigma[:, None, n:]
+
+
+def _solve_candidates(arm, targets, q0, lam0, options):
     solve = jax.vmap(jax.vmap(newton_solve, (None, None, 0, 0, None)), (None, 0, 0, 0, None))
     return best_candidate(solve(arm, targets, q0, lam0, options))
 
 
+@jax.jit(static_argnames=("n_candidates", "options"))
+def _coin_batch(arm, fit, directions, targets, n_candidates, options):
+    q0, lam0 = warm_starts(arm, fit, directions, targets, n_candidates)
+    return _solve_candidates(arm, targets, q0, lam0, options)
+
+
+@jax.jit(static_argnames=("options",))
+def _paper_batch(arm, fit, targets, options):
+    q0, lam0 = paper_warm_start(arm, fit, targets)
+    return _solve_candidates(arm, targets, q0, lam0, options)
+
+
 def coin_solve(table: TrainingTable, targets, method: str = "coin",
-               options: SolverOptions = SolverOptions()) -> Solution:
+               options: SolverOptions = SolverOptions(),
+               n_candidates: int = DEFAULT_CANDIDATES) -> Solution:
     """Solve targets of shape (T, 2) (metres, arm base frame) in one jitted call."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     targets = jnp.asarray(targets, dtype=jnp.result_type(float))
     if targets.ndim != 2 or targets.shape[1] != 2:
         raise ValueError(f"targets: expected shape (T, 2), got {targets.shape}")
-    paper = method == "paper"
-    fit = table.fit("paper" if paper else "piecewise")
-    return _coin_batch(table.arm, fit, targets, mirror=not paper, paper_multipliers=paper,
-                       options=options)
+    if method == "paper":
+        return _paper_batch(table.arm, table.fit("paper"), targets, options)
+    n_rays = 2 * len(table.directions)
+    if not 1 <= n_candidates <= n_rays:
+        raise ValueError(f"n_candidates: expected 1..{n_rays} for this table, got {n_candidates}")
+    return _coin_batch(table.arm, table.fit("piecewise"), jnp.asarray(table.directions), targets,
+                       n_candidates, options)
 
 
 def as_numpy(solution: Solution) -> Solution:

@@ -6,10 +6,11 @@ import sys
 import time
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 from .arm import PlanarArm
-from .coin import coin_solve, warm_starts
+from .coin import coin_solve, paper_warm_start
 from .multistart import multistart_solve, reaches_reference
 from .timing import time_call
 from .training import train
@@ -60,9 +61,8 @@ def run_demo(arm: PlanarArm, out_dir: str | Path, quick: bool = False,
     from . import plotting  # figures only here: the solver never imports matplotlib
     plotting.plot_training_history(table, out_dir / "training_history.png")
     shown = np.linspace(0, len(targets) - 1, 7).round().astype(int)
-    q0, _ = warm_starts(arm, table.fit("piecewise"), targets[shown], mirror=False,
-                        paper_multipliers=False)
-    initial = table.q[np.argmin(np.abs(table.radii - DEMO_RADIUS))]
+    q0, _ = paper_warm_start(arm, table.fit("paper"), jnp.asarray(targets[shown]))
+    initial = table.q[0, np.argmin(np.abs(table.radii - DEMO_RADIUS))]
     plotting.plot_postures(arm, initial, np.asarray(q0[:, 0]),
                            rows["coin"]["solution"].q[shown], targets[shown],
                            out_dir / "postures.png")

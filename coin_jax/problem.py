@@ -38,13 +38,18 @@ def lagrangian_derivatives(arm: PlanarArm, cos_q, sin_q, lam):
 def kkt_residual(arm: PlanarArm, q, lam, target):
     """Scaled infinity norm of the KKT conditions [grad_q L; h].
 
-    The gradient is divided by sum(A_i) (kg m) and h by the reach sum(l_i) (m), so one
-    dimensionless tolerance serves arms of any size and mass.
+    The gradient is divided by `moment_scale` (kg m) and h by the reach sum(l_i) (m), so
+    one dimensionless tolerance serves arms of any size and mass.
     """
     grad, _ = lagrangian_derivatives(arm, jnp.cos(q), jnp.sin(q), lam)
     h = constraint(arm, q, target)
-    return jnp.maximum(jnp.max(jnp.abs(grad), -1) / jnp.sum(moment_coefficients(arm), -1),
+    return jnp.maximum(jnp.max(jnp.abs(grad), -1) / moment_scale(arm),
                        jnp.max(jnp.abs(h), -1) / jnp.sum(arm.link_lengths, -1))
+
+
+def moment_scale(arm: PlanarArm):
+    """Total mass times reach: a bound on |eta| (kg m), positive for every valid arm."""
+    return jnp.abs(jnp.sum(arm.link_masses, -1)) * jnp.sum(arm.link_lengths, -1)
 
 
 def multiplier_estimate(arm: PlanarArm, q):

@@ -1,10 +1,13 @@
-"""Offline training along the x-axis (paper II.E, eq 19) and the `TrainingTable` file.
+"""Offline training along rays from the base (paper II.E, eq 19) and the `TrainingTable` file.
 
-For targets (R, 0) the global optimum is found by multistart. Two facts shape the fit
-(DESIGN.md facts 1-2): on the axis the problem is mirror-symmetric (q -> -q, lam_2 -> -lam_2),
-so one branch is kept by continuation; and the global optimum changes family at isolated
-radii, where sigma = [q, lam] jumps. `paper` mode fits one degree-10 polynomial through
-everything (as eq 19); the default `piecewise` mode fits one polynomial per jump-free segment.
+The paper trains along the x-axis only. For targets R (cos a, sin a) on each training ray a
+the global optimum is found by multistart. Three facts shape the fit (DESIGN.md facts 1-3):
+on the horizontal rays (a = 0, pi) the problem is mirror-symmetric (q -> -q, lam_2 -> -lam_2),
+so one branch is kept by continuation; the global optimum changes family at isolated radii,
+where sigma = [q, lam] jumps; and one ray is not enough far from it, so by default rays
+a = 0, 30, ..., 180 deg are trained (the mirror image of ray a serves -a).
+`paper` mode fits one degree-10 polynomial through the x-axis samples (as eq 19); the
+default `piecewise` mode fits one polynomial per jump-free segment of every ray.
 """
 
 from __future__ import annotations
@@ -78,18 +81,19 @@ def _fit_segments(radii, sigma, segments, degree) -> PolyFit:
     return PolyFit(*(np.asarray(a) for a in (breaks, center, halfwidth, coeffs, residual)))
 
 
-def _continue_branch(q, lam):
-    """Pick, sample by sample, the mirror image closest to the previous sample, and unwrap.
+def _continue_branch(q, lam, mirror_symmetric: bool):
+    """Unwrap the samples of one ray into a continuous history.
 
-    The first sample takes the branch with q_1 >= 0 (the shoulder above the axis).
+    On a mirror-symmetric ray, also pick, sample by sample, the mirror image closest to the
+    previous sample; the first sample takes the branch with q_1 >= 0.
     """
     q, lam = q.copy(), lam.copy()
-    if q[0, 0] < 0:
+    if mirror_symmetric and q[0, 0] < 0:
         q[0], lam[0, 1] = -q[0], -lam[0, 1]
     for k in range(1, len(q)):
         direct = np.max(np.abs(wrap_angle(q[k] - q[k - 1])))
         mirrored = np.max(np.abs(wrap_angle(-q[k] - q[k - 1])))
-        if mirrored < direct:
+        if mirror_symmetric and mirrored < direct:
             q[k], lam[k, 1] = -q[k], -lam[k, 1]
         q[k] = q[k - 1] + np.asarray(wrap_angle(q[k] - q[k - 1]))
     return q, lam
@@ -111,15 +115,19 @@ def _find_jumps(sigma, window: int = 6):
 
 @dataclasses.dataclass(frozen=True)
 class TrainingTable:
-    """Global optima along the training axis and their fits; see `train`."""
+    """Global optima along the training rays and their fits; see `train`.
+
+    Ray d points along directions[d]; directions[0] = 0 is the paper's x-axis.
+    """
 
     arm: PlanarArm
-    radii: np.ndarray          # (S,) sample radii on the +x axis, m
-    q: np.ndarray              # (S, n) global-optimal absolute angles, one branch, unwrapped
-    lam: np.ndarray            # (S, 2) their multipliers
-    eta: np.ndarray            # (S,) their tilting moments, kg m
-    jumps: np.ndarray          # (J,) sample indices where the optimum changes family
-    fits: dict                 # mode -> PolyFit
+    directions: np.ndarray     # (D,) ray angles in [0, pi], rad
+    radii: np.ndarray          # (S,) sample radii (the same on every ray), m
+    q: np.ndarray              # (D, S, n) global-optimal absolute angles, continuous per ray
+    lam: np.ndarray            # (D, S, 2) their multipliers
+    eta: np.ndarray            # (D, S) their tilting moments, kg m (NaN: no minimum found)
+    jumps: np.ndarray          # (D, S) bool: sample k starts a new family on ray d
+    fits: dict                 # "piecewise": PolyFit with a leading ray axis D; "paper": x-axis
     degree: int
     n_seeds: int
 
@@ -128,12 +136,20 @@ class TrainingTable:
             raise ValueError(f"fit mode: expected one of {FIT_MODES}, got {mode!r}")
         return PolyFit(*(jnp.asarray(a) for a in self.fits[mode]))
 
+    def jump_radii(self, ray: int = 0) -> list[float]:
+        """Radii where the optimum changes family on a ray (half-way between samples)."""
+        found = np.flatnonzero(np.isfinite(self.eta[ray]))
+        return [float((self.radii[found[i - 1]] + self.radii[k]) / 2)
+                for i, k in enumerate(found) if self.jumps[ray, k]]
+
     def fit_report(self) -> dict:
-        """Largest fit residual per mode, for q (rad) and lam, and the jump radii."""
-        return {"jump_radii": [float((self.radii[k - 1] + self.radii[k]) / 2) for k in self.jumps],
-                **{mode: {"segments": int(len(f.center)),
-                          "max_residual_q_rad": float(np.max(f.residual[:, :self.arm.n])),
-                          "max_residual_lambda": float(np.max(f.residual[:, self.arm.n:]))}
+        """Jump radii on the x-axis and the largest fit residuals, q (rad) and lam."""
+        n = self.arm.n
+        return {"jump_radii": self.jump_radii(0),
+                "rays_deg": np.rad2deg(self.directions).round(6).tolist(),
+                **{mode: {"segments": int(np.asarray(f.center).shape[-1]),
+                          "max_residual_q_rad": float(np.max(f.residual[..., :n])),
+                          "max_residual_lambda": float(np.max(f.residual[..., n:]))}
                    for mode, f in self.fits.items()}}
 
     # ------------------------------------------------------------------ persistence
@@ -141,8 +157,8 @@ class TrainingTable:
         """Write a versioned .npz atomically (an interrupted save keeps the old file)."""
         arrays = {"format_version": np.asarray(TABLE_FORMAT_VERSION),
                   "arm_json": np.asarray(json.dumps(self.arm.to_dict())),
-                  "radii": self.radii, "q": self.q, "lam": self.lam, "eta": self.eta,
-                  "jumps": np.asarray(self.jumps, dtype=np.int64),
+                  "directions": self.directions, "radii": self.radii, "q": self.q,
+                  "lam": self.lam, "eta": self.eta, "jumps": self.jumps,
                   "degree": np.asarray(self.degree), "n_seeds": np.asarray(self.n_seeds)}
         for mode, f in self.fits.items():
             for field, value in f._asdict().items():
@@ -171,12 +187,13 @@ class TrainingTable:
             table_arm = arm_from_dict(json.loads(str(arrays["arm_json"])), "arm_json")
             fits = {mode: PolyFit(*(arrays[f"{mode}.{f}"] for f in PolyFit._fields))
                     for mode in FIT_MODES}
-            table = cls(table_arm, arrays["radii"], arrays["q"], arrays["lam"], arrays["eta"],
-                        arrays["jumps"], fits, int(arrays["degree"]), int(arrays["n_seeds"]))
+            table = cls(table_arm, arrays["directions"], arrays["radii"], arrays["q"],
+                        arrays["lam"], arrays["eta"], arrays["jumps"], fits,
+                        int(arrays["degree"]), int(arrays["n_seeds"]))
             table._check_shapes()
         except KeyError as exc:
             raise ValueError(f"{path}: not a coin_jax training table (missing {exc})") from None
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:
             raise ValueError(f"{path}: invalid training table: {exc}") from None
         if arm is not None and not same_arm(arm, table_arm):
             raise ValueError(f"{path}: trained for arm {table_arm.name!r} "
@@ -184,12 +201,17 @@ class TrainingTable:
         return table
 
     def _check_shapes(self) -> None:
-        s, n = len(self.radii), self.arm.n
-        if self.q.shape != (s, n) or self.lam.shape != (s, 2) or self.eta.shape != (s,):
+        d, s, n = len(self.directions), len(self.radii), self.arm.n
+        if d < 1 or self.directions[0] != 0:
+            raise ValueError("directions must start with the x-axis (0 rad)")
+        if self.q.shape != (d, s, n) or self.lam.shape != (d, s, 2) or \
+                self.eta.shape != (d, s) or self.jumps.shape != (d, s):
             raise ValueError("sample arrays have inconsistent shapes")
-        for mode, f in self.fits.items():
-            k = len(f.center)
-            if f.breaks.shape != (k + 1,) or f.coeffs.shape[:2] != (k, n + 2) or k == 0:
+        for mode, lead in (("paper", ()), ("piecewise", (d,))):
+            f = self.fits[mode]
+            k = f.center.shape[-1]
+            if k == 0 or f.center.shape != lead + (k,) or f.breaks.shape != lead + (k + 1,) \
+                    or f.coeffs.shape[:-1] != lead + (k, n + 2):
                 raise ValueError(f"{mode} fit has inconsistent shapes")
             if not all(np.all(np.isfinite(a)) for a in f):
                 raise ValueError(f"{mode} fit has non-finite values")
@@ -216,29 +238,65 @@ def training_radii(arm: PlanarArm, n_samples: int) -> np.ndarray:
     return np.linspace(lo + 0.01 * span, hi - 0.005 * span, n_samples)
 
 
+def training_directions(n_rays: int) -> np.ndarray:
+    """n_rays ray angles evenly over [0, pi]; with their mirror images they cover the circle."""
+    return np.linspace(0.0, np.pi, n_rays) if n_rays > 1 else np.zeros(1)
+
+
+def _pad_segments(fit: PolyFit, k_max: int) -> PolyFit:
+    """Repeat the last segment (and break) so rays with fewer families stack; the duplicates
+    are never selected before the real last segment by `evaluate_fit`."""
+    pad = k_max - len(fit.center)
+    rep = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, 0)])  # noqa: E731
+    return PolyFit(rep(fit.breaks), rep(fit.center), rep(fit.halfwidth), rep(fit.coeffs),
+                   rep(fit.residual))
+
+
 def train(arm: PlanarArm, n_samples: int = 200, n_seeds: int = 1024, degree: int = 10,
-          seed: int = 0, progress: bool = False) -> TrainingTable:
-    """Globally solve targets (R, 0) along the x-axis and fit sigma(R) (eq 19)."""
+          seed: int = 0, progress: bool = False, n_rays: int = 7) -> TrainingTable:
+    """Globally solve targets along `n_rays` rays over [0, pi] and fit sigma(R) (eq 19).
+
+    n_rays = 1 is the paper's single x-axis.
+    """
     if n_samples < 2:
         raise ValueError(f"samples: need at least 2, got {n_samples}")
     if n_seeds < 1:
         raise ValueError(f"seeds: need at least 1, got {n_seeds}")
     if not 0 <= degree <= 30:
         raise ValueError(f"degree: expected 0..30, got {degree}")
+    if n_rays < 1:
+        raise ValueError(f"rays: need at least 1, got {n_rays}")
     radii = training_radii(arm, n_samples)
-    targets = np.stack([radii, np.zeros_like(radii)], -1)
+    directions = training_directions(n_rays)
+    targets = (radii[None, :, None] * np.stack([np.cos(directions), np.sin(directions)], -1)
+               [:, None, :]).reshape(-1, 2)
     sol = multistart_solve(arm, targets, n_seeds=n_seeds, seed=seed, progress=progress)
-    failed = np.flatnonzero(np.asarray(sol.status) != Status.CONVERGED)
-    if failed.size:
-        raise RuntimeError(f"training: multistart found no minimum for {failed.size} of "
-                           f"{n_samples} samples (first at R={radii[failed[0]]:.4f} m); "
-                           "raise --seeds")
-    q, lam = _continue_branch(np.asarray(sol.q), np.asarray(sol.lam))
-    sigma = np.concatenate([q, lam], 1)
-    jumps = _find_jumps(sigma)
-    bounds = [0, *jumps, n_samples]
-    segments = [np.arange(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
-    fits = {"piecewise": _fit_segments(radii, sigma, segments, degree),
-            "paper": _fit_segments(radii, sigma, [np.arange(n_samples)], degree)}
-    return TrainingTable(arm, radii, q, lam, np.asarray(sol.eta), np.asarray(jumps, np.int64),
-                         fits, degree, n_seeds)
+    shape = (n_rays, n_samples)
+    found = (np.asarray(sol.status) == Status.CONVERGED).reshape(shape)
+    nan = lambda a: np.where(found[..., None], np.asarray(a).reshape(*shape, -1), np.nan)  # noqa: E731
+    q, lam = nan(sol.q), nan(sol.lam)
+    jumps = np.zeros(shape, bool)
+    rays = []
+    for d, angle in enumerate(directions):
+        # samples where multistart found no minimum (e.g. the singular, fully stretched arm)
+        # stay NaN and out of the fit; too many of them means too few seeds
+        ok = np.flatnonzero(found[d])
+        if len(ok) < max(3, n_samples // 2):
+            raise RuntimeError(f"training: multistart found a minimum for only {len(ok)} of "
+                               f"{n_samples} samples on the {np.rad2deg(angle):.0f} deg ray; "
+                               "raise --seeds")
+        symmetric = bool(np.isclose(np.sin(angle), 0.0, atol=1e-12))
+        q[d, ok], lam[d, ok] = _continue_branch(q[d, ok], lam[d, ok], symmetric)
+        sigma = np.concatenate([q[d, ok], lam[d, ok]], 1)
+        starts = _find_jumps(sigma)
+        jumps[d, ok[starts]] = True
+        bounds = [0, *starts, len(ok)]
+        rays.append(_fit_segments(radii[ok], sigma,
+                                  [np.arange(a, b) for a, b in zip(bounds[:-1], bounds[1:])],
+                                  degree))
+        if d == 0:
+            paper = _fit_segments(radii[ok], sigma, [np.arange(len(ok))], degree)
+    k_max = max(len(f.center) for f in rays)
+    piecewise = PolyFit(*(np.stack(a) for a in zip(*(_pad_segments(f, k_max) for f in rays))))
+    eta = np.where(found, np.asarray(sol.eta).reshape(shape), np.nan)
+    return TrainingTable(arm, directions, radii, q, lam, eta, jumps, {"piecewise": piecewise, "paper": paper}, degree, n_seeds)

@@ -1,0 +1,129 @@
+"""The coin-jax command: end to end, and one-line errors with no partial output."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from coin_jax.cli import main
+
+
+@pytest.fixture(scope="module")
+def table_file(tmp_path_factory, planar4_table):
+    path = tmp_path_factory.mktemp("table") / "planar4.npz"
+    planar4_table.save(path)
+    return path
+
+
+def write(path, text):
+    path.write_text(text, newline="")
+    return path
+
+
+def run(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_presets_lists_name_kind_joints_description(capsys):
+    code, out, _ = run(["presets"], capsys)
+    assert code == 0
+    rows = [line.split(" ", 3) for line in out.strip().splitlines()]
+    assert ["planar4", "planar", "4"] == rows[[r[0] for r in rows].index("planar4")][:3]
+
+
+def test_solve_writes_every_row_in_order(tmp_path, table_file, capsys):
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n3.0,0.0\n0.9,-0.2\n")
+    out = tmp_path / "out.csv"
+    code, stdout, _ = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out", out,
+                           "--table", table_file], capsys)
+    assert code == 0 and "1 unreachable" in stdout
+    rows = list(csv.DictReader(out.open()))
+    assert [r["status"] for r in rows] == ["converged", "unreachable", "converged"]
+    assert list(rows[0])[:6] == ["px", "py", "status", "iterations", "residual", "eta"]
+    assert list(rows[0])[-1] == "theta4"
+    q = np.array([float(rows[0][f"q{i}"]) for i in range(1, 5)])
+    theta = np.array([float(rows[0][f"theta{i}"]) for i in range(1, 5)])
+    np.testing.assert_allclose(np.angle(np.exp(1j * np.cumsum(theta))), np.angle(np.exp(1j * q)),
+                               atol=1e-9)
+    l = np.array([0.5, 0.5, 0.4, 0.3])
+    np.testing.assert_allclose([l @ np.cos(q), l @ np.sin(q)], [1.2, 0.3], atol=1e-9)
+
+
+def test_train_then_solve_with_paper_method(tmp_path, capsys):
+    arm = write(tmp_path / "arm.json", json.dumps(
+        {"kind": "planar", "name": "small", "link_lengths": [0.6, 0.5, 0.4],
+         "link_masses": [5, 3, 2], "com_offsets": [0.3, 0.25, 0.2]}))
+    table = tmp_path / "t.npz"
+    code, out, _ = run(["train", "--arm", arm, "--out", table, "--samples", 30, "--seeds", 64],
+                       capsys)
+    assert code == 0 and table.exists()
+    tasks = write(tmp_path / "tasks.csv", "px,py\r\n1.0,0.2\r\n")  # Windows line endings
+    code, _, _ = run(["solve", "--arm", arm, "--tasks", tasks, "--out", tmp_path / "o.csv",
+                      "--table", table, "--method", "paper"], capsys)
+    assert code == 0
+
+
+@pytest.mark.parametrize("content, fragment", [
+    ("", "empty file"),
+    ("x,y\n1,2\n", "header must be exactly 'px,py'"),
+    ("px,py\n", "no task rows"),
+    ("px,py\n1.0,0.2\n0.5\n", "row 2 has 1 columns, expected 2"),
+    ("px,py\n1.0,0.2,7\n", "row 1 has 3 columns"),
+    ("px,py\n1.0,abc\n", "row 1, column py: not a number: 'abc'"),
+    ("px,py\n1.0,0.2\nnan,0.1\n", "row 2, column px: must be finite"),
+    ("px,py\n1.0,0.2\n\n0.3,0.1\n", "row 2 is empty"),
+    ("px,py,pz\n1,2,3\n", "header must be exactly"),
+])
+def test_bad_tasks_file_one_line_error_no_output(tmp_path, table_file, capsys, content, fragment):
+    tasks = write(tmp_path / "tasks.csv", content)
+    out = tmp_path / "out.csv"
+    code, stdout, err = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out", out,
+                             "--table", table_file], capsys)
+    assert code == 2
+    assert fragment in err and str(tasks) in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_bom_is_accepted(tmp_path, table_file, capsys):
+    tasks = tmp_path / "tasks.csv"
+    tasks.write_bytes("\ufeffpx,py\n1.0,0.2\n".encode("utf-8"))
+    code, _, _ = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out",
+                      tmp_path / "o.csv", "--table", table_file], capsys)
+    assert code == 0
+
+
+@pytest.mark.parametrize("arm_json, fragment", [
+    ('{"link_lengths": [1, 1, 1], "link_masses": [1, 1]}', "link_masses: expected 3"),
+    ('{"link_lengths": [1, -1, 1], "link_masses": [1, 1, 1]}', "link_lengths: must be positive"),
+    ('{"link_lengths": [1, 1, 1], "link_masses": [1, 1, 1], "extra": 1}', "unknown keys"),
+    ('{"link_lengths": [1, 1, 1]', "invalid JSON"),
+    ('[1, 2]', "top level must be a JSON object"),
+])
+def test_bad_arm_file(tmp_path, capsys, arm_json, fragment):
+    arm = write(tmp_path / "arm.json", arm_json)
+    out = tmp_path / "t.npz"
+    code, _, err = run(["train", "--arm", arm, "--out", out], capsys)
+    assert code == 2 and fragment in err and str(arm) in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_table_for_another_arm_and_unknown_preset(tmp_path, table_file, capsys):
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.0,0.2\n")
+    code, _, err = run(["solve", "--arm", "planar3", "--tasks", tasks, "--out",
+                        tmp_path / "o.csv", "--table", table_file], capsys)
+    assert code == 2 and "trained for arm 'planar4'" in err
+    code, _, err = run(["solve", "--arm", "planar99", "--tasks", tasks, "--out",
+                        tmp_path / "o.csv"], capsys)
+    assert code == 2 and "neither a preset" in err
+
+
+def test_console_script_entry_point(tmp_path):
+    """The installed `coin-jax` runs in a fresh process (this is what CI calls)."""
+    result = subprocess.run([sys.executable, "-m", "coin_jax.cli", "presets"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and "planar4" in result.stdout

@@ -33,7 +33,7 @@ def run_demo(arm: PlanarArm, out_dir: str | Path, quick: bool = False,
     out_dir.mkdir(parents=True, exist_ok=True)
     log = (lambda msg: print(msg, file=sys.stderr)) if progress else (lambda msg: None)
 
-    log(f"training {arm.name}: {cfg['samples']} samples x {cfg['seeds']} seeds ...")
+    log(f"training {arm.name}: {cfg['samples']} samples x {cfg['seeds']} seeds per ray ...")
     start = time.perf_counter()
     table = train(arm, cfg["samples"], cfg["seeds"], progress=progress)
     train_s = time.perf_counter() - start
@@ -69,7 +69,7 @@ def run_demo(arm: PlanarArm, out_dir: str | Path, quick: bool = False,
 
     print(f"COIN demo: {arm.name}, {len(targets)} targets on R = {DEMO_RADIUS} m, "
           f"beta {betas[0]:g}..{betas[-1]:g} deg; training {train_s:.1f} s "
-          f"({cfg['samples']} samples x {cfg['seeds']} seeds), "
+          f"({len(table.directions)} rays x {cfg['samples']} samples x {cfg['seeds']} seeds), "
           f"family jumps at R = {[round(r, 3) for r in table.fit_report()['jump_radii']]}")
     print(f"{'method':<12}{'global rate':>12}{'iters min/med/max':>20}{'us/task':>10}"
           f"{'speed-up vs multistart':>24}")

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from .audit_cli import add_audit_parser
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -21,8 +23,8 @@ def _table_for(arm, table_path, samples, seeds, degree):
     from .training import TrainingTable, train
     if table_path:
         return TrainingTable.load(table_path, arm)
-    print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds)",
-          file=sys.stderr)
+    print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds on each "
+          "of 7 rays; save a table with `coin-jax train` to skip this)", file=sys.stderr)
     return train(arm, samples, seeds, degree, progress=True)
 
 
@@ -50,22 +52,35 @@ def cmd_solve(args) -> None:
     import numpy as np
 
     from .arm import resolve_arm
-    from .coin import coin_solve
+    from .coin import Path as SolvePath
+    from .coin import coin_solve, solve_with_fallback
     from .io import read_tasks, write_solutions
     from .multistart import multistart_solve
     from .newton import STATUS_LABELS
     arm = resolve_arm(args.arm)
     targets = read_tasks(args.tasks)
     _check_writable(args.out)
+    if args.update_table and (args.method != "coin" or not args.table):
+        raise ValueError("--update-table: needs --table and --method coin")
+    note = ""
     if args.method == "multistart":
         solution = multistart_solve(arm, targets, n_seeds=args.seeds, progress=True)
+    elif args.method == "paper":
+        table = _table_for(arm, args.table, args.samples, args.seeds, args.degree)
+        solution = coin_solve(table, targets, "paper")
     else:
         table = _table_for(arm, args.table, args.samples, args.seeds, args.degree)
-        solution = coin_solve(table, targets, args.method)
+        solution, path = solve_with_fallback(table, targets, progress=True)
+        rescued = np.flatnonzero(path == SolvePath.FALLBACK)
+        note = f"; {rescued.size} needed the multistart fallback"
+        if args.update_table and rescued.size:
+            table.with_extra_samples(targets[rescued], solution.q[rescued],
+                                     solution.lam[rescued]).save(args.table)
+            note += f", added to {args.table}"
     write_solutions(args.out, targets, solution)
     counts = np.bincount(np.asarray(solution.status), minlength=len(STATUS_LABELS))
     summary = ", ".join(f"{c} {label}" for c, label in zip(counts, STATUS_LABELS) if c)
-    print(f"solved {len(targets)} targets with {args.method}: {summary} -> {args.out}")
+    print(f"solved {len(targets)} targets with {args.method}: {summary}{note} -> {args.out}")
 
 
 def cmd_demo(args) -> None:
@@ -105,7 +120,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--tasks", required=True, help="TASKS.csv with header px,py")
     s.add_argument("--out", required=True, help="OUT.csv to write")
     s.add_argument("--table", help="TABLE.npz from `coin-jax train` (trains first if absent)")
-    s.add_argument("--method", choices=("coin", "paper", "multistart"), default="coin")
+    s.add_argument("--method", choices=("coin", "paper", "multistart"), default="coin",
+                   help="coin (default): rays + multistart fallback; paper: the paper's "
+                        "single-axis COIN; multistart: the global reference")
+    s.add_argument("--update-table", action="store_true",
+                   help="add the targets the fallback solved to --table (atomic save)")
     training_options(s, "multistart seeds (training, or --method multistart)")
     s.set_defaults(func=cmd_solve)
 
@@ -114,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="coin_demo", help="directory for the figures")
     d.add_argument("--quick", action="store_true", help="smaller training and sweep (~30 s)")
     d.set_defaults(func=cmd_demo)
+
+    add_audit_parser(sub)
     return p
 
 

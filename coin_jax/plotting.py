@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import matplotlib
 
 matplotlib.use("Agg")
@@ -15,13 +16,15 @@ from .training import TrainingTable, evaluate_fit  # noqa: E402
 
 
 def plot_training_history(table: TrainingTable, path: str | Path) -> None:
-    """Fig 4: global joint angles and multipliers along the training axis, with both fits."""
+    """Fig 4: global joint angles and multipliers along the x-axis ray, with both fits."""
     n = table.arm.n
     grid = np.linspace(table.radii[0], table.radii[-1], 600)
-    fits = {mode: np.stack([np.asarray(evaluate_fit(table.fit(mode), r)) for r in grid])
-            for mode in ("paper", "piecewise")}
+    x_axis = {"paper": table.fit("paper"),
+              "piecewise": jax.tree_util.tree_map(lambda a: a[0], table.fit("piecewise"))}
+    fits = {mode: np.asarray(jax.vmap(evaluate_fit, (None, 0))(fit, grid))
+            for mode, fit in x_axis.items()}
     fig, (ax_q, ax_l) = plt.subplots(1, 2, figsize=(11, 4.2))
-    samples = np.concatenate([table.q, table.lam], 1)
+    samples = np.concatenate([table.q[0], table.lam[0]], 1)
     for j in range(n + 2):
         ax = ax_q if j < n else ax_l
         label = f"q{j + 1}" if j < n else f"lambda{j - n + 1}"
@@ -29,8 +32,8 @@ def plot_training_history(table: TrainingTable, path: str | Path) -> None:
         ax.plot(grid, fits["piecewise"][:, j], "-", color=line.get_color(), lw=1)
         ax.plot(grid, fits["paper"][:, j], ":", color=line.get_color(), lw=1)
     for ax in (ax_q, ax_l):
-        for k in table.jumps:
-            ax.axvline((table.radii[k - 1] + table.radii[k]) / 2, color="grey", lw=0.8, ls="--")
+        for radius in table.jump_radii(0):
+            ax.axvline(radius, color="grey", lw=0.8, ls="--")
         ax.set_xlabel("R = x on the training axis [m]")
         ax.legend(fontsize=7, ncol=2)
         ax.grid(alpha=0.3)
@@ -67,3 +70,52 @@ def plot_postures(arm, initial_q, warm_q, optimal_q, targets, path: str | Path) 
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_workspace_maps(radii, betas_deg, maps: dict, path: str | Path, title: str,
+                        front_deg=None, ncols: int = 3) -> None:
+    """Polar heatmaps over the (R, beta) grid of the audit, one panel per (NR, NB) map.
+
+    Boolean maps are drawn in two colours (green = holds); maps of both signs on a diverging
+    scale centred on 0; other maps on viridis. `front_deg` = (lo, hi) outlines that wedge.
+    """
+    radii, betas = np.asarray(radii, float), np.deg2rad(np.asarray(betas_deg, float))
+    r_edges = _cell_edges(radii)
+    b_edges = _cell_edges(betas)
+    rows = -(-len(maps) // ncols)
+    fig, axes = plt.subplots(rows, ncols, figsize=(3.4 * ncols, 3.3 * rows),
+                             subplot_kw={"projection": "polar"}, squeeze=False)
+    for ax, (name, values) in zip(axes.flat, maps.items()):
+        values = np.asarray(values)
+        if values.dtype == bool:
+            share = values.mean()
+            mesh = ax.pcolormesh(b_edges, r_edges, values.astype(float), cmap="RdYlGn",
+                                 vmin=0, vmax=1, shading="flat")
+            name = f"{name}\n{share:.0%} of cells hold"
+        elif values.min() < 0 < values.max():
+            mesh = ax.pcolormesh(b_edges, r_edges, values, cmap="RdBu", shading="flat",
+                                 norm=matplotlib.colors.TwoSlopeNorm(0.0))
+            fig.colorbar(mesh, ax=ax, shrink=0.7, pad=0.1)
+        else:
+            mesh = ax.pcolormesh(b_edges, r_edges, values, cmap="viridis", shading="flat")
+            fig.colorbar(mesh, ax=ax, shrink=0.7, pad=0.1)
+        if front_deg is not None:
+            for b in np.deg2rad(front_deg):
+                ax.plot([b, b], [0, r_edges[-1]], "k--", lw=1)
+        ax.set_title(name, fontsize=8)
+        ax.set_yticks(np.round(np.linspace(0, r_edges[-1], 4)[1:], 2))
+        ax.tick_params(labelsize=6)
+    for ax in axes.flat[len(maps):]:
+        ax.set_visible(False)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _cell_edges(centres):
+    """Edges of cells around sorted, evenly or unevenly spaced centres."""
+    if len(centres) == 1:
+        return np.array([centres[0] - 0.5, centres[0] + 0.5])
+    mids = (centres[1:] + centres[:-1]) / 2
+    return np.concatenate([[2 * centres[0] - mids[0]], mids, [2 * centres[-1] - mids[-1]]])

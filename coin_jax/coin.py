@@ -15,14 +15,16 @@ Methods:
 
 from __future__ import annotations
 
+import enum
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .arm import PlanarArm
 from .kinematics import wrap_angle
-from .multistart import best_candidate
-from .newton import SolverOptions, Solution, newton_solve
+from .multistart import best_candidate, multistart_solve
+from .newton import SolverOptions, Solution, Status, newton_solve
 from .problem import multiplier_estimate
 from .training import PolyFit, TrainingTable, evaluate_fit
 
@@ -30,11 +32,13 @@ METHODS = ("coin", "paper")
 DEFAULT_CANDIDATES = 4
 
 
-def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates: int):
+def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates: int,
+                extra_targets=None, extra_q=None):
     """Rotated training postures for targets (T, 2): q0 (T, C, n), lam0 (T, C, 2).
 
     `fit` has a leading ray axis matching `directions` (D,). The candidates are the
-    C = n_candidates nearest of the 2D rays {a_d} and their mirrors {-a_d}.
+    n_candidates nearest of the 2D rays {a_d} and their mirrors {-a_d}; with extra samples
+    (answers the fallback found, E > 0) also the nearest one, rotated onto the target's beta.
     """
     n = arm.n
     radius = jnp.linalg.norm(targets, axis=-1)
@@ -51,6 +55,11 @@ def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates:
         return ray_sign[c] * q_star + b - ray_angle[c]  # mirror, then rotate by beta - a
 
     q0 = jax.vmap(jax.vmap(posture, (None, None, 0)))(radius, beta, nearest)
+    if extra_targets is not None and extra_targets.shape[0]:
+        gap = jnp.linalg.norm(targets[:, None] - extra_targets[None], axis=-1)
+        e = jnp.argmin(gap, axis=1)
+        turn = beta - jnp.arctan2(extra_targets[e, 1], extra_targets[e, 0])
+        q0 = jnp.concatenate([q0, (extra_q[e] + turn[:, None])[:, None]], 1)
     return q0, multiplier_estimate(arm, q0)
 
 
@@ -69,8 +78,8 @@ def _solve_candidates(arm, targets, q0, lam0, options):
 
 
 @jax.jit(static_argnames=("n_candidates", "options"))
-def _coin_batch(arm, fit, directions, targets, n_candidates, options):
-    q0, lam0 = warm_starts(arm, fit, directions, targets, n_candidates)
+def _coin_batch(arm, fit, directions, targets, extra_targets, extra_q, n_candidates, options):
+    q0, lam0 = warm_starts(arm, fit, directions, targets, n_candidates, extra_targets, extra_q)
     return _solve_candidates(arm, targets, q0, lam0, options)
 
 
@@ -95,8 +104,41 @@ def coin_solve(table: TrainingTable, targets, method: str = "coin",
     if not 1 <= n_candidates <= n_rays:
         raise ValueError(f"n_candidates: expected 1..{n_rays} for this table, got {n_candidates}")
     return _coin_batch(table.arm, table.fit("piecewise"), jnp.asarray(table.directions), targets,
+                       jnp.asarray(table.extra_targets), jnp.asarray(table.extra_q),
                        n_candidates, options)
 
 
+class Path(enum.IntEnum):
+    """Which pass produced a task's answer in `solve_with_fallback`."""
+
+    WARM_START = 0  # the batched COIN solve
+    FALLBACK = 1    # the multistart second pass
+
+
+def solve_with_fallback(table: TrainingTable, targets, options: SolverOptions = SolverOptions(),
+                        n_candidates: int = DEFAULT_CANDIDATES, fallback_seeds: int = 64,
+                        seed: int = 0, progress: bool = False):
+    """COIN, then a small multistart on the compacted batch of the targets it failed.
+
+    Targets that are unreachable or not finite are not retried. Returns the merged
+    `Solution` (NumPy arrays) and the `Path` of every task.
+    """
+    targets = np.asarray(targets, dtype=float)
+    sol = as_numpy(coin_solve(table, targets, "coin", options, n_candidates))
+    retry = np.flatnonzero((sol.status != Status.CONVERGED) & (sol.status != Status.UNREACHABLE)
+                           & np.all(np.isfinite(targets), axis=1))
+    path = np.full(len(targets), Path.WARM_START, dtype=np.int8)
+    if retry.size:
+        second = multistart_solve(table.arm, targets[retry], n_seeds=fallback_seeds, seed=seed,
+                                  progress=progress)
+        won = retry[second.status == Status.CONVERGED]
+        keep = second.status == Status.CONVERGED
+        for merged, found in zip(sol, second):
+            merged[won] = found[keep]
+        path[won] = Path.FALLBACK
+    return sol, path
+
+
 def as_numpy(solution: Solution) -> Solution:
-    return Solution(*(np.asarray(x) for x in solution))
+    """Writable NumPy copies of every field."""
+    return Solution(*(np.array(x) for x in solution))

@@ -1,6 +1,7 @@
 """Atomic file writes: an interrupted write leaves the previous file intact."""
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -11,6 +12,11 @@ def atomic_write(path: str | Path, payload: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(payload)
+            # mkstemp creates 0600; give the file the permissions a plain open() would
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(f.fileno(), (stat.S_IRUSR | stat.S_IWUSR | stat.S_IRGRP | stat.S_IWGRP
+                                   | stat.S_IROTH | stat.S_IWOTH) & ~umask)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -81,7 +81,9 @@ def multistart_solve(arm: PlanarArm, targets, n_seeds: int = 1024, seed: int = 0
         from tqdm import tqdm
         chunks = tqdm(chunks, desc="multistart", unit="chunk", leave=False)
     for start in chunks:
-        results.append(_multistart_chunk(arm, padded[start:start + chunk], key, n_seeds, options))
+        # block per chunk so the progress bar counts finished work, not dispatched work
+        results.append(jax.block_until_ready(
+            _multistart_chunk(arm, padded[start:start + chunk], key, n_seeds, options)))
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n_tasks], *results)
 
 

@@ -130,6 +130,23 @@ class TrainingTable:
     fits: dict                 # "piecewise": PolyFit with a leading ray axis D; "paper": x-axis
     degree: int
     n_seeds: int
+    # answers found online by the fallback (issue 5): targets (E, 2), postures (E, n), (E, 2)
+    extra_targets: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    extra_q: np.ndarray | None = None
+    extra_lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+
+    def __post_init__(self):
+        if self.extra_q is None:
+            object.__setattr__(self, "extra_q", np.zeros((0, self.arm.n)))
+
+    def with_extra_samples(self, targets, q, lam) -> "TrainingTable":
+        """A table that also remembers these solved targets: the next query near one of
+        them is warm-started from it (the paper's future work: update the training data
+        online where the warm start failed)."""
+        return dataclasses.replace(
+            self, extra_targets=np.concatenate([self.extra_targets, np.asarray(targets)]),
+            extra_q=np.concatenate([self.extra_q, np.asarray(q)]),
+            extra_lam=np.concatenate([self.extra_lam, np.asarray(lam)]))
 
     def fit(self, mode: str = "piecewise") -> PolyFit:
         if mode not in self.fits:
@@ -159,7 +176,9 @@ class TrainingTable:
                   "arm_json": np.asarray(json.dumps(self.arm.to_dict())),
                   "directions": self.directions, "radii": self.radii, "q": self.q,
                   "lam": self.lam, "eta": self.eta, "jumps": self.jumps,
-                  "degree": np.asarray(self.degree), "n_seeds": np.asarray(self.n_seeds)}
+                  "degree": np.asarray(self.degree), "n_seeds": np.asarray(self.n_seeds),
+                  "extra_targets": self.extra_targets, "extra_q": self.extra_q,
+                  "extra_lam": self.extra_lam}
         for mode, f in self.fits.items():
             for field, value in f._asdict().items():
                 arrays[f"{mode}.{field}"] = np.asarray(value)
@@ -189,7 +208,8 @@ class TrainingTable:
                     for mode in FIT_MODES}
             table = cls(table_arm, arrays["directions"], arrays["radii"], arrays["q"],
                         arrays["lam"], arrays["eta"], arrays["jumps"], fits,
-                        int(arrays["degree"]), int(arrays["n_seeds"]))
+                        int(arrays["degree"]), int(arrays["n_seeds"]), arrays["extra_targets"],
+                        arrays["extra_q"], arrays["extra_lam"])
             table._check_shapes()
         except KeyError as exc:
             raise ValueError(f"{path}: not a coin_jax training table (missing {exc})") from None
@@ -207,6 +227,10 @@ class TrainingTable:
         if self.q.shape != (d, s, n) or self.lam.shape != (d, s, 2) or \
                 self.eta.shape != (d, s) or self.jumps.shape != (d, s):
             raise ValueError("sample arrays have inconsistent shapes")
+        e = len(self.extra_targets)
+        if self.extra_targets.shape != (e, 2) or self.extra_q.shape != (e, n) or \
+                self.extra_lam.shape != (e, 2):
+            raise ValueError("extra samples have inconsistent shapes")
         for mode, lead in (("paper", ()), ("piecewise", (d,))):
             f = self.fits[mode]
             k = f.center.shape[-1]

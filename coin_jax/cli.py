@@ -49,38 +49,61 @@ def cmd_train(args) -> None:
 
 
 def cmd_solve(args) -> None:
+    import itertools
+
     import numpy as np
+    from tqdm import tqdm
 
     from .arm import resolve_arm
     from .coin import Path as SolvePath
-    from .coin import coin_solve, solve_with_fallback
-    from .io import read_tasks, write_solutions
+    from .coin import as_numpy, coin_solve, solve_with_fallback
+    from .files import atomic_open
+    from .io import iter_tasks, output_header, write_rows
     from .multistart import multistart_solve
     from .newton import STATUS_LABELS
     arm = resolve_arm(args.arm)
-    targets = read_tasks(args.tasks)
     _check_writable(args.out)
     if args.update_table and (args.method != "coin" or not args.table):
         raise ValueError("--update-table: needs --table and --method coin")
-    note = ""
-    if args.method == "multistart":
-        solution = multistart_solve(arm, targets, n_seeds=args.seeds, progress=True)
-    elif args.method == "paper":
-        table = _table_for(arm, args.table, args.samples, args.seeds, args.degree)
-        solution = coin_solve(table, targets, "paper")
-    else:
-        table = _table_for(arm, args.table, args.samples, args.seeds, args.degree)
-        solution, path = solve_with_fallback(table, targets, progress=True)
-        rescued = np.flatnonzero(path == SolvePath.FALLBACK)
-        note = f"; {rescued.size} needed the multistart fallback"
-        if args.update_table and rescued.size:
-            table.with_extra_samples(targets[rescued], solution.q[rescued],
-                                     solution.lam[rescued]).save(args.table)
-            note += f", added to {args.table}"
-    write_solutions(args.out, targets, solution)
-    counts = np.bincount(np.asarray(solution.status), minlength=len(STATUS_LABELS))
+    chunks = iter_tasks(args.tasks, args.chunk)
+    first = next(chunks)  # the header and first rows are checked before any training
+    table = None if args.method == "multistart" else \
+        _table_for(arm, args.table, args.samples, args.seeds, args.degree)
+
+    batch = len(first)  # a short file is one batch; otherwise every chunk is padded to it
+
+    def solve(targets):
+        """One chunk, padded to the batch size so every chunk reuses one compilation."""
+        size = len(targets)
+        padded = np.concatenate([targets, np.repeat(targets[:1], batch - size, 0)])
+        path = np.zeros(batch, np.int8)
+        if args.method == "multistart":
+            sol = multistart_solve(arm, padded, n_seeds=args.seeds)
+        elif args.method == "paper":
+            sol = as_numpy(coin_solve(table, padded, "paper"))
+        else:
+            sol, path = solve_with_fallback(table, padded)
+        return type(sol)(*(a[:size] for a in sol)), path[:size]
+
+    counts = np.zeros(len(STATUS_LABELS), int)
+    rescued = []
+    with atomic_open(args.out, "w", newline="") as f, \
+            tqdm(desc="solve", unit=" targets", file=sys.stderr, leave=False) as bar:
+        f.write(",".join(output_header(arm.n)) + "\n")
+        for targets in itertools.chain([first], chunks):
+            sol, path = solve(targets)
+            write_rows(f, targets, sol)
+            counts += np.bincount(sol.status, minlength=len(STATUS_LABELS))
+            hit = path == SolvePath.FALLBACK
+            rescued.append((targets[hit], sol.q[hit], sol.lam[hit]))
+            bar.update(len(targets))
+    extra = [np.concatenate(parts) for parts in zip(*rescued)]
+    note = f"; {len(extra[0])} needed the multistart fallback" if args.method == "coin" else ""
+    if args.update_table and len(extra[0]):
+        table.with_extra_samples(*extra).save(args.table)
+        note += f", added to {args.table}"
     summary = ", ".join(f"{c} {label}" for c, label in zip(counts, STATUS_LABELS) if c)
-    print(f"solved {len(targets)} targets with {args.method}: {summary}{note} -> {args.out}")
+    print(f"solved {counts.sum()} targets with {args.method}: {summary}{note} -> {args.out}")
 
 
 def cmd_demo(args) -> None:
@@ -123,6 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=("coin", "paper", "multistart"), default="coin",
                    help="coin (default): rays + multistart fallback; paper: the paper's "
                         "single-axis COIN; multistart: the global reference")
+    s.add_argument("--chunk", type=_positive_int, default=65536,
+                   help="targets solved per batch; bounds memory (default 65536)")
     s.add_argument("--update-table", action="store_true",
                    help="add the targets the fallback solved to --table (atomic save)")
     training_options(s, "multistart seeds (training, or --method multistart)")

@@ -5,6 +5,8 @@ The library never changes JAX's global configuration; enable float64 yourself wi
 `jax.config.update("jax_enable_x64", True)` (the CLI does).
 """
 
+from .adaptive import (Case, Scenario, Summary, Trajectory, case_study, grid_scenarios,
+                       make_scenario, random_scenarios, simulate, summarize, sweep)
 from .arm import (Base, PlanarArm, arm_from_dict, load_arm, preset, preset_names, resolve_arm,
                   save_arm)
 from .audit import (FRONT_DOMAIN_DEG, Eq17, PointAudit, TaskAudit, WorkspaceAudit, audit_point,
@@ -21,11 +23,16 @@ from .newton import (STATUS_LABELS, Solution, SolverOptions, Status, newton_solv
                      target_reachable)
 from .problem import (constraint, kkt_residual, lagrangian, lagrangian_derivatives,
                       multiplier_estimate, reduced_hessian_is_pd)
+from .stability import (balancing_displacement, condition_holds, inertial_moment,
+                        min_norm_lever_arm, stability_margin)
 from .training import PolyFit, TrainingTable, evaluate_fit, train
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Case", "Scenario", "Summary", "Trajectory", "case_study", "grid_scenarios", "make_scenario",
+    "random_scenarios", "simulate", "summarize", "sweep", "balancing_displacement",
+    "condition_holds", "inertial_moment", "min_norm_lever_arm", "stability_margin",
     "Base", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "Path", "PlanarArm", "PointAudit", "PolyFit",
     "STATUS_LABELS", "Solution", "SolverOptions", "Status", "TaskAudit", "TrainingTable",
     "WorkspaceAudit", "absolute_to_relative", "arm_from_dict", "audit_point", "audit_report",

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .adaptive_cli import add_adaptive_parser
 from .audit_cli import add_audit_parser
 
 
@@ -160,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_demo)
 
     add_audit_parser(sub)
+    add_adaptive_parser(sub)
     return p
 
 

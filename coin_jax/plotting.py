@@ -119,3 +119,86 @@ def _cell_edges(centres):
         return np.array([centres[0] - 0.5, centres[0] + 0.5])
     mids = (centres[1:] + centres[:-1]) / 2
     return np.concatenate([[2 * centres[0] - mids[0]], mids, [2 * centres[-1] - mids[-1]]])
+
+
+# ----------------------------------------------------------------------------- Section III
+def _draw_robot(ax, arm, q, base_x, base_com, pivot, color):
+    """Base (a box from the rear wheel to the front contact, mirrored about its COM) and arm,
+    in world coordinates: the arm frame moved forward by the base's travel."""
+    px, py = float(pivot[0]) + base_x, float(pivot[1])
+    rear = 2 * (float(base_com[0]) + base_x) - px
+    top = 2 * float(base_com[1]) - py
+    ax.fill([rear, px, px, rear], [py + 0.05, py + 0.05, top, top], color=color, alpha=0.15)
+    for wheel in (rear, px):
+        ax.add_patch(plt.Circle((wheel, py + 0.05), 0.05, color=color, alpha=0.6))
+    joints = np.asarray(joint_positions(arm, q)) + np.array([base_x, 0.0])
+    ax.plot(joints[:, 0], joints[:, 1], "-o", color=color, ms=3, lw=2)
+
+
+def plot_adaptive_snapshots(arm, base_com, pivot, target, traj, path: str | Path,
+                            n_snapshots: int = 6) -> None:
+    """Fig 9: arm and base at evenly spaced samples while the load ramps up."""
+    time, base_x, q = (np.asarray(a) for a in (traj.time, traj.base_x, traj.q))
+    picks = np.linspace(0, len(time) - 1, n_snapshots).astype(int)
+    colors = plt.cm.viridis(np.linspace(0, 0.9, n_snapshots))
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    ground = float(pivot[1])
+    ax.axhline(ground, color="k", lw=1)
+    for k, color in zip(picks, colors):
+        _draw_robot(ax, arm, q[k], float(base_x[k]), base_com, pivot, color)
+        ax.plot([], [], color=color, label=f"t = {time[k]:.1f} s, load {float(traj.load[k]):.0f} kg,"
+                f" x_b = {base_x[k]:.2f} m")
+    ax.plot(*np.asarray(target), "s", color="tab:red", ms=9, label="object (fixed)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (world, start of the arm frame)")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title("adaptive manipulation: base travel and COIN postures", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_adaptive_timeseries(adapted, baseline, delta_eta: float, path: str | Path) -> None:
+    """Tip load, eq 20 margin with and without adaptation, base position and acceleration."""
+    t = np.asarray(adapted.time)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.4), sharex=True)
+    axes[0].plot(t, np.asarray(adapted.load), color="k")
+    axes[0].set_ylabel("tip load [kg]")
+    axes[1].plot(t, np.asarray(adapted.margin), label="adaptive")
+    axes[1].plot(t, np.asarray(baseline.margin), label="no adaptation")
+    axes[1].axhline(delta_eta, color="grey", ls="--", lw=0.8, label="delta_eta")
+    axes[1].axhline(0.0, color="tab:red", lw=0.8, label="tip-over")
+    axes[1].set_ylabel("margin [kg m]")
+    axes[1].legend(fontsize=7)
+    axes[2].plot(t, np.asarray(adapted.base_x), label="base position [m]")
+    axes[2].plot(t, np.asarray(adapted.base_accel), lw=0.8, label="base acceleration [m/s^2]")
+    axes[2].set_xlabel("t [s]")
+    axes[2].legend(fontsize=7)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_adaptive_sweep(loads, base_masses, travel, tipped, tipped_baseline,
+                        path: str | Path) -> None:
+    """What-if grid load x base mass: base travel (colour), tip-over with (x) and without
+    (dot) adaptation. travel, tipped, tipped_baseline: (len(loads), len(base_masses))."""
+    loads, masses = np.asarray(loads), np.asarray(base_masses)
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    mesh = ax.pcolormesh(_cell_edges(masses), _cell_edges(loads), np.asarray(travel),
+                         cmap="viridis", shading="flat")
+    fig.colorbar(mesh, ax=ax, label="base travel [m]")
+    mm, ll = np.meshgrid(masses, loads)
+    base_tips = np.asarray(tipped_baseline, bool)
+    ax.plot(mm[base_tips], ll[base_tips], ".", color="w", ms=4, label="tips without adaptation")
+    tips = np.asarray(tipped, bool)
+    ax.plot(mm[tips], ll[tips], "x", color="tab:red", ms=6, label="tips with adaptation")
+    ax.set_xlabel("base mass M0 [kg]")
+    ax.set_ylabel("tip load [kg]")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -57,10 +57,12 @@ def evaluate(name, count, reference_seeds, rng, sweep):
 
     paper, _ = timed(lambda: cj.coin_solve(table, targets, "paper"))
     plain, plain_s = timed(lambda: cj.coin_solve(table, targets))
-    start = time.perf_counter()
     full, path = cj.solve_with_fallback(table, targets)
-    full_s = time.perf_counter() - start
-    fallback_s = max(full_s - plain_s, 0.0)
+    rescued = path == cj.Path.FALLBACK
+    fallback_s = 0.0  # the second pass alone, timed on the targets it re-solves
+    if rescued.any():
+        _, fallback_s = timed(lambda: cj.multistart_solve(arm, targets[rescued], n_seeds=64))
+    full_s = plain_s + fallback_s
     rates = {}
     for region, mask in regions.items():
         rates[region] = {

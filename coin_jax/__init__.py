@@ -13,14 +13,14 @@ from .audit import (FRONT_DOMAIN_DEG, Eq17, PointAudit, TaskAudit, WorkspaceAudi
                     audit_report, audit_task, audit_tasks, constraint_jacobian, eq17_decomposition,
                     kkt_matrix, lagrangian_hessian, null_space_basis, reduced_hessian,
                     workspace_audit)
-from .coin import (METHODS, Path, coin_solve, paper_warm_start, solve_with_fallback,
+from .coin import (METHODS, Path, candidate_starts, coin_solve, paper_warm_start, solve_with_fallback,
                    warm_starts)
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
                          joint_positions, relative_to_absolute, wrap_angle)
 from .moment import moment_coefficients, tilting_moment, tilting_moment_direct
 from .multistart import best_candidate, feasible_seeds, multistart_solve, reaches_reference
 from .newton import (STATUS_LABELS, Solution, SolverOptions, Status, newton_solve,
-                     target_reachable)
+                     newton_solve_batch, target_reachable)
 from .problem import (constraint, kkt_residual, lagrangian, lagrangian_derivatives,
                       multiplier_estimate, reduced_hessian_is_pd)
 from .stability import (balancing_displacement, condition_holds, inertial_moment,
@@ -36,11 +36,11 @@ __all__ = [
     "Base", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "Path", "PlanarArm", "PointAudit", "PolyFit",
     "STATUS_LABELS", "Solution", "SolverOptions", "Status", "TaskAudit", "TrainingTable",
     "WorkspaceAudit", "absolute_to_relative", "arm_from_dict", "audit_point", "audit_report",
-    "audit_task", "audit_tasks", "best_candidate", "coin_solve", "com_positions", "constraint",
+    "audit_task", "audit_tasks", "best_candidate", "candidate_starts", "coin_solve", "com_positions", "constraint",
     "constraint_jacobian", "eq17_decomposition", "evaluate_fit", "feasible_seeds",
     "forward_kinematics", "jacobian", "joint_positions", "kkt_matrix", "kkt_residual",
     "lagrangian", "lagrangian_derivatives", "lagrangian_hessian", "load_arm",
-    "moment_coefficients", "multiplier_estimate", "multistart_solve", "newton_solve",
+    "moment_coefficients", "multiplier_estimate", "multistart_solve", "newton_solve", "newton_solve_batch",
     "null_space_basis", "paper_warm_start", "preset", "preset_names", "reaches_reference",
     "reduced_hessian", "reduced_hessian_is_pd", "relative_to_absolute", "resolve_arm",
     "save_arm", "solve_with_fallback", "target_reachable", "tilting_moment",

@@ -186,6 +186,8 @@ def load_arm(path: str | Path) -> PlanarArm:
         text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a UTF-8 text file") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .adaptive_cli import add_adaptive_parser
 from .audit_cli import add_audit_parser
+from .bench import add_bench_parser
 
 
 def _positive_int(text: str) -> int:
@@ -162,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_audit_parser(sub)
     add_adaptive_parser(sub)
+    add_bench_parser(sub)
     return p
 
 

@@ -5,8 +5,8 @@ global posture q*(R) on a training ray at angle a; rotating every link by beta -
 tip on P (eq 12-14), and Newton on the KKT system finishes from there.
 
 Methods:
-  paper: the x-axis ray only, its single degree-10 fit, one warm start, and the training
-      multipliers lam*(R), as the paper does.
+  paper: the x-axis ray only, its single degree-10 fit, one warm start, the training
+      multipliers lam*(R) and plain Newton, as the paper does.
   coin (default): the piecewise fits of all rays and their mirror images (ray a mirrored is
       ray -a, with posture -q*: DESIGN.md fact 1); the `n_candidates` rays nearest to beta
       are all tried in one batch and the lowest-eta converged strict minimum wins. The
@@ -15,6 +15,7 @@ Methods:
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 
 import jax
@@ -24,7 +25,7 @@ import numpy as np
 from .arm import PlanarArm
 from .kinematics import wrap_angle
 from .multistart import best_candidate, multistart_solve
-from .newton import SolverOptions, Solution, Status, newton_solve
+from .newton import SolverOptions, Solution, Status, newton_solve_batch
 from .problem import multiplier_estimate
 from .training import PolyFit, TrainingTable, evaluate_fit
 
@@ -73,8 +74,11 @@ def paper_warm_start(arm: PlanarArm, fit: PolyFit, targets):
 
 
 def _solve_candidates(arm, targets, q0, lam0, options):
-    solve = jax.vmap(jax.vmap(newton_solve, (None, None, 0, 0, None)), (None, 0, 0, 0, None))
-    return best_candidate(solve(arm, targets, q0, lam0, options))
+    """Newton from every candidate (T, C) as one flat batch, then the best per target."""
+    t, c, n = q0.shape
+    flat = newton_solve_batch(arm, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
+                              lam0.reshape(t * c, 2), options)
+    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
 
 
 @jax.jit(static_argnames=("n_candidates", "options"))
@@ -98,14 +102,28 @@ def coin_solve(table: TrainingTable, targets, method: str = "coin",
     targets = jnp.asarray(targets, dtype=jnp.result_type(float))
     if targets.ndim != 2 or targets.shape[1] != 2:
         raise ValueError(f"targets: expected shape (T, 2), got {targets.shape}")
-    if method == "paper":
-        return _paper_batch(table.arm, table.fit("paper"), targets, options)
+    if method == "paper":  # the paper's plain Newton iteration
+        return _paper_batch(table.arm, table.fit("paper"), targets,
+                            dataclasses.replace(options, inertia_correction=False))
+    fit, directions, extra_targets, extra_q = _ray_arrays(table, n_candidates)
+    return _coin_batch(table.arm, fit, directions, targets, extra_targets, extra_q,
+                       n_candidates, options)
+
+
+def _ray_arrays(table: TrainingTable, n_candidates: int):
     n_rays = 2 * len(table.directions)
     if not 1 <= n_candidates <= n_rays:
         raise ValueError(f"n_candidates: expected 1..{n_rays} for this table, got {n_candidates}")
-    return _coin_batch(table.arm, table.fit("piecewise"), jnp.asarray(table.directions), targets,
-                       jnp.asarray(table.extra_targets), jnp.asarray(table.extra_q),
-                       n_candidates, options)
+    return (table.fit("piecewise"), jnp.asarray(table.directions),
+            jnp.asarray(table.extra_targets), jnp.asarray(table.extra_q))
+
+
+def candidate_starts(table: TrainingTable, targets, n_candidates: int = DEFAULT_CANDIDATES):
+    """The default method's warm starts for targets (T, 2): q0 (T, C, n), lam0 (T, C, 2)
+    (what `coin_solve` starts Newton from; peers in the benchmark start from them too)."""
+    fit, directions, extra_targets, extra_q = _ray_arrays(table, n_candidates)
+    return warm_starts(table.arm, fit, directions, jnp.asarray(targets, dtype=float),
+                       n_candidates, extra_targets, extra_q)
 
 
 class Path(enum.IntEnum):

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .arm import PlanarArm
-from .newton import SolverOptions, Solution, Status, newton_solve
+from .newton import SolverOptions, Solution, Status, newton_solve_batch
 from .problem import multiplier_estimate
 
 MULTISTART_OPTIONS = SolverOptions(tol=1e-10, max_iter=60, max_step=0.5)
@@ -55,13 +55,6 @@ def best_candidate(solutions: Solution) -> Solution:
     return jax.vmap(_best_of)(solutions)
 
 
-def _multistart_one(arm, target, key, n_seeds, options):
-    q0 = feasible_seeds(arm, target, key, n_seeds)
-    lam0 = multiplier_estimate(arm, q0)
-    sols = jax.vmap(newton_solve, (None, None, 0, 0, None))(arm, target, q0, lam0, options)
-    return _best_of(sols)
-
-
 def multistart_solve(arm: PlanarArm, targets, n_seeds: int = 1024, seed: int = 0,
                      options: SolverOptions = MULTISTART_OPTIONS, chunk: int = 64,
                      progress: bool = False) -> Solution:
@@ -89,8 +82,15 @@ def multistart_solve(arm: PlanarArm, targets, n_seeds: int = 1024, seed: int = 0
 
 @jax.jit(static_argnames=("n_seeds", "options"))
 def _multistart_chunk(arm, targets, key, n_seeds, options):
-    return jax.vmap(_multistart_one, (None, 0, None, None, None))(
-        arm, targets, key, n_seeds, options)
+    """Every seed of every target as one flat Newton batch, then the best per target."""
+    t = targets.shape[0]
+    q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(arm, targets, key, n_seeds)
+    lam0 = multiplier_estimate(arm, q0)
+    flat = newton_solve_batch(arm, jnp.repeat(targets, n_seeds, 0),
+                              q0.reshape(t * n_seeds, arm.n), lam0.reshape(t * n_seeds, 2),
+                              options)
+    return best_candidate(jax.tree_util.tree_map(
+        lambda x: x.reshape(t, n_seeds, *x.shape[1:]), flat))
 
 
 def reaches_reference(solution: Solution, reference: Solution, tol: float = 1e-6):

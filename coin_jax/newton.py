@@ -22,7 +22,8 @@ import jax.numpy as jnp
 from .arm import PlanarArm
 from .kinematics import wrap_angle
 from .moment import moment_coefficients
-from .problem import lagrangian_derivatives, moment_scale, reduced_hessian_is_pd
+from .problem import (kkt_inertia_is_correct, lagrangian_derivatives, moment_scale,
+                      reduced_hessian_is_pd)
 
 
 class Status(enum.IntEnum):
@@ -51,11 +52,19 @@ class SolverOptions:
     max_iter: iteration cap per task.
     max_step: largest change of any link angle in one step, rad; longer steps are scaled
         down (a plain safeguard: near a solution the full Newton step is always taken).
+
+    inertia_correction: when the KKT matrix has the wrong inertia (the quadratic model is
+        not convex on the constraint's tangent space, e.g. near a saddle), step with |D|
+        instead of D: a descent step that leads away from saddles and maxima. Near a strict
+        minimum the inertia is right and the exact Newton step is taken (DESIGN.md fact 5).
+        Plain Newton (False) is the paper's method and converges to any KKT point;
+        `coin_solve(method="paper")` uses it.
     """
 
     tol: float = 1e-10
     max_iter: int = 30
     max_step: float = 0.5
+    inertia_correction: bool = True
 
 
 class Solution(NamedTuple):
@@ -99,7 +108,8 @@ def _evaluate(arm, target, c, s, lam):
     l = arm.link_lengths
     grad, d = lagrangian_derivatives(arm, c, s, lam)
     h = target - jnp.stack([jnp.sum(l * c), jnp.sum(l * s)])
-    res = jnp.maximum(jnp.max(jnp.abs(grad)) / moment_scale(arm), jnp.max(jnp.abs(h)) / jnp.sum(l))
+    res = jnp.maximum(jnp.max(jnp.abs(grad)) / moment_scale(arm),
+                      jnp.max(jnp.abs(h)) / jnp.sum(l))
     return grad, d, h, res
 
 
@@ -122,10 +132,18 @@ def _step(arm, target, state: _State, options: SolverOptions) -> _State:
     c, s, grad, h = state.c, state.s, state.grad, state.h
     d_floor = 1e-12 * moment_scale(arm)
     d = jnp.where(jnp.abs(state.d) < d_floor, jnp.where(state.d < 0, -d_floor, d_floor), state.d)
-    inv_d = 1.0 / d
     jx, jy = -l * s, l * c
-    jxd, jyd = jx * inv_d, jy * inv_d
-    sxx, sxy, syy = jnp.sum(jx * jxd), jnp.sum(jx * jyd), jnp.sum(jy * jyd)
+
+    def schur(d):
+        inv_d = 1.0 / d
+        jxd, jyd = jx * inv_d, jy * inv_d
+        return inv_d, jxd, jyd, jnp.sum(jx * jxd), jnp.sum(jx * jyd), jnp.sum(jy * jyd)
+
+    parts = schur(d)
+    if options.inertia_correction:
+        wrong = ~kkt_inertia_is_correct(d, *parts[3:])
+        parts = [jnp.where(wrong, b, a) for a, b in zip(parts, schur(jnp.abs(d)))]
+    inv_d, jxd, jyd, sxx, sxy, syy = parts
     rx, ry = -(h[0] + jnp.sum(jxd * grad)), -(h[1] + jnp.sum(jyd * grad))
     det = sxx * syy - sxy ** 2
     singular = jnp.abs(det) <= 1e-15 * (jnp.abs(sxx) + jnp.abs(syy)) ** 2
@@ -185,9 +203,9 @@ def _iterate_blocks(arm, targets, state: _State, options: SolverOptions, cap: in
     return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
 
 
-def newton_solve_batch(arm: PlanarArm, targets, q0, lam0, options: SolverOptions = SolverOptions(),
-                       first_pass: int = 8, tail_fraction: float = 0.25,
-                       block: int = 1024) -> Solution:
+def newton_solve_batch(arm: PlanarArm, targets, q0, lam0,
+                       options: SolverOptions = SolverOptions(), first_pass: int = 8,
+                       tail_fraction: float = 0.25, block: int = 1024) -> Solution:
     """`vmap(newton_solve)` over tasks (B, 2), starts (B, n) and (B, 2), one shared arm, with
     the same per-task results, but without running every task to the slowest one.
 
@@ -195,14 +213,17 @@ def newton_solve_batch(arm: PlanarArm, targets, q0, lam0, options: SolverOptions
     a few tasks that end at `max_iter` would cost every task `max_iter` iterations. So all
     tasks first run at most `first_pass` iterations; the ones still running are then gathered
     into chunks of about tail_fraction * B lanes, finished, and scattered back. Both passes run
-    in cache-sized blocks of `block` lanes (`_iterate_blocks`).
+    in cache-sized blocks of `block` lanes (`_iterate_blocks`); a batch of at most one block is
+    plain `vmap(newton_solve)`.
     """
     batch = targets.shape[0]
-    block = min(block, batch)
+    if batch <= block:  # one block: the compaction machinery would cost more than it saves
+        return jax.vmap(newton_solve, (None, 0, 0, 0, None))(arm, targets, q0, lam0, options)
     size = -(-batch // block) * block
     if size > batch:  # pad to whole blocks with idle copies of the first task
-        targets, q0, lam0 = (jnp.concatenate([x, jnp.broadcast_to(x[:1], (size - batch, *x.shape[1:]))])
-                             for x in (targets, q0, lam0))
+        targets, q0, lam0 = (
+            jnp.concatenate([x, jnp.broadcast_to(x[:1], (size - batch, *x.shape[1:]))])
+            for x in (targets, q0, lam0))
     state = jax.vmap(_init, (None, 0, 0, 0))(arm, targets, q0, lam0)
     state = state._replace(active=state.active & (jnp.arange(size) < batch))
     state = _iterate_blocks(arm, targets, state, options, min(first_pass, options.max_iter), block)

@@ -81,7 +81,11 @@ def reduced_hessian_is_pd(arm: PlanarArm, q, lam):
     _, d = lagrangian_derivatives(arm, jnp.cos(q), jnp.sin(q), lam)
     jx, jy = -arm.link_lengths * jnp.sin(q), arm.link_lengths * jnp.cos(q)
     sxx, sxy, syy = (jnp.sum(u * v / d, -1) for u, v in ((jx, jx), (jx, jy), (jy, jy)))
+    return kkt_inertia_is_correct(d, sxx, sxy, syy) & jnp.all(d != 0, -1)
+
+
+def kkt_inertia_is_correct(d, sxx, sxy, syy):
+    """The Haynsworth test above from the diagonal d and the Schur complement S (2x2)."""
     det, trace = sxx * syy - sxy ** 2, sxx + syy
-    n_neg_d = jnp.sum(d < 0, -1)
     n_neg_s = jnp.where(det < 0, 1, jnp.where(trace < 0, 2, 0))
-    return (n_neg_d == n_neg_s) & jnp.all(d != 0, -1) & (det != 0)
+    return (jnp.sum(d < 0, -1) == n_neg_s) & (det != 0)

@@ -48,11 +48,10 @@ def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates:
     ray_index = jnp.concatenate([jnp.arange(len(directions))] * 2)
     ray_sign = jnp.concatenate([jnp.ones(len(directions)), -jnp.ones(len(directions))])
     distance = jnp.abs(wrap_angle(beta[:, None] - ray_angle))
-    nearest = jnp.argsort(distance, axis=1)[:, :n_candidates]  # (T, C)
+    nearest = jax.lax.top_k(-distance, n_candidates)[1]  # (T, C)
 
     def posture(r, b, c):
-        fit_d = jax.tree_util.tree_map(lambda x: x[ray_index[c]], fit)
-        q_star = evaluate_fit(fit_d, r)[:n]
+        q_star = evaluate_fit(fit, r, ray_index[c])[:n]
         return ray_sign[c] * q_star + b - ray_angle[c]  # mirror, then rotate by beta - a
 
     q0 = jax.vmap(jax.vmap(posture, (None, None, 0)))(radius, beta, nearest)

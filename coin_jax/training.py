@@ -47,12 +47,19 @@ class PolyFit(NamedTuple):
     residual: jnp.ndarray    # (K, n + 2) max |fit - sample| over the segment's samples
 
 
-def evaluate_fit(fit: PolyFit, radius):
-    """sigma at one radius (clamped to the trained range): (n + 2,). Pure JAX, vmappable."""
-    r = jnp.clip(radius, fit.breaks[0], fit.breaks[-1])
-    k = jnp.clip(jnp.searchsorted(fit.breaks, r, side="right") - 1, 0, fit.center.shape[0] - 1)
-    t = (r - fit.center[k]) / fit.halfwidth[k]
-    coeffs = fit.coeffs[k]
+def evaluate_fit(fit: PolyFit, radius, ray=None):
+    """sigma at one radius (clamped to the trained range): (n + 2,). Pure JAX, vmappable.
+
+    For a fit with a leading ray axis (the piecewise fit of all rays) pass `ray`: only that
+    ray's segment is gathered, not the whole table.
+    """
+    at = (lambda x: x) if ray is None else (lambda x: x[ray])  # noqa: E731
+    breaks = at(fit.breaks)
+    r = jnp.clip(radius, breaks[0], breaks[-1])
+    k = jnp.clip(jnp.searchsorted(breaks, r, side="right") - 1, 0, breaks.shape[0] - 2)
+    seg = (k,) if ray is None else (ray, k)
+    t = (r - fit.center[seg]) / fit.halfwidth[seg]
+    coeffs = fit.coeffs[seg]
     value = jnp.zeros(coeffs.shape[0], coeffs.dtype)
     for i in range(coeffs.shape[1]):  # Horner; the degree is static
         value = value * t + coeffs[:, i]

@@ -23,13 +23,20 @@ from .newton import (STATUS_LABELS, Solution, SolverOptions, Status, newton_solv
                      newton_solve_batch, target_reachable)
 from .problem import (constraint, kkt_residual, lagrangian, lagrangian_derivatives,
                       multiplier_estimate, reduced_hessian_is_pd)
+from . import spatial, tracking, urdf
+from .spatial import (SpatialChain, SpatialTable, TippingAxis, coin_centre, spatial_coin_solve,
+                      spatial_presets, spatial_train)
 from .stability import (balancing_displacement, condition_holds, inertial_moment,
                         min_norm_lever_arm, stability_margin)
+from .tracking import track
 from .training import PolyFit, TrainingTable, evaluate_fit, train
+from .urdf import load_urdf
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "spatial", "tracking", "urdf", "SpatialChain", "SpatialTable", "TippingAxis", "coin_centre",
+    "spatial_coin_solve", "spatial_presets", "spatial_train", "track", "load_urdf",
     "Case", "Scenario", "Summary", "Trajectory", "case_study", "grid_scenarios", "make_scenario",
     "random_scenarios", "simulate", "summarize", "sweep", "balancing_displacement",
     "condition_holds", "inertial_moment", "min_norm_lever_arm", "stability_margin",

@@ -9,6 +9,7 @@ from pathlib import Path
 from .adaptive_cli import add_adaptive_parser
 from .audit_cli import add_audit_parser
 from .bench import add_bench_parser
+from .spatial_cli import add_spatial_parser
 
 
 def _positive_int(text: str) -> int:
@@ -32,8 +33,12 @@ def _table_for(arm, table_path, samples, seeds, degree):
 
 def cmd_presets(args) -> None:
     from .arm import preset, preset_description, preset_names
+    from .spatial import spatial_preset_descriptions, spatial_presets
     for name in preset_names():
         print(f"{name} planar {preset(name).n} {preset_description(name)}")
+    chains = spatial_presets()
+    for name, text in spatial_preset_descriptions().items():
+        print(f"{name} spatial {chains[name].n} {text}")
 
 
 def cmd_train(args) -> None:
@@ -164,6 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_audit_parser(sub)
     add_adaptive_parser(sub)
     add_bench_parser(sub)
+    add_spatial_parser(sub)
     return p
 
 

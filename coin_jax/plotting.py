@@ -202,3 +202,41 @@ def plot_adaptive_sweep(loads, base_masses, travel, tipped, tipped_baseline,
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_spatial_tracking(chain, points, track, path: str | Path, every: int = 25,
+                          title: str = "") -> None:
+    """Fig 7: a spatial arm tracking a 3-D trajectory (every `every`-th posture drawn), and
+    the tilting moment and Newton iterations along the path. `track` is a `tracking.Track`."""
+    from .spatial import forward_kinematics, joint_frames
+
+    sol = track.solution
+    q = np.asarray(sol.q)
+    fig = plt.figure(figsize=(12, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    # plot in (x, z, y) so the figure's vertical axis is coin_jax's up (y)
+    ax.plot(points[:, 0], points[:, 2], points[:, 1], "k-", lw=1, label="trajectory")
+    for k in range(0, len(q), every):
+        joints = np.asarray(joint_frames(chain, q[k])[1])
+        pts = np.concatenate([[[0.0, 0.0, 0.0]], joints, [np.asarray(forward_kinematics(chain, q[k]))]])
+        ax.plot(pts[:, 0], pts[:, 2], pts[:, 1], "-o", ms=2, lw=1, alpha=0.6)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_zlabel("y (m, up)")
+    ax.set_title(title or f"{chain.name}: {len(q)} waypoints")
+    ax_eta = fig.add_subplot(1, 2, 2)
+    ok = np.asarray(sol.status) == 0
+    index = np.arange(len(q))
+    ax_eta.plot(index[ok], np.asarray(sol.eta)[ok], ".", ms=3, label="eta, converged")
+    ax_eta.plot(index[~ok], np.asarray(sol.eta)[~ok], "rx", label="not converged")
+    for k in np.flatnonzero(track.jumps):
+        ax_eta.axvline(k, color="0.7", lw=0.8)
+    ax_eta.set_xlabel("waypoint (grey: posture jumps)")
+    ax_eta.set_ylabel("eta (kg m)")
+    ax_it = ax_eta.twinx()
+    ax_it.plot(index, np.asarray(sol.iterations), "g-", lw=0.6, alpha=0.6)
+    ax_it.set_ylabel("Newton iterations", color="g")
+    ax_eta.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,164 @@
+"""Spatial chains, the dense KKT Newton, spatial COIN and tracking (issue 6)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from coin_jax import preset, spatial as sp, tracking
+from coin_jax.kinematics import forward_kinematics as planar_fk
+from coin_jax.moment import tilting_moment as planar_eta
+from coin_jax.multistart import reaches_reference
+from coin_jax.newton import Status
+
+REFERENCE_TOL = 1e-6  # kg m: COIN reaches the multistart optimum when eta <= eta_ref + this
+N_TARGETS = 8         # COIN batch and tracking share one compiled shape
+
+
+@pytest.fixture(scope="module")
+def arm11():
+    return sp.spatial_presets()["spatial11"]
+
+
+@pytest.fixture(scope="module")
+def table11(arm11):
+    return sp.spatial_train(arm11, n_samples=16, n_seeds=24)
+
+
+def _skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _fk_homogeneous(chain, q):
+    """Independent FK: 4x4 products with rotations by the matrix exponential."""
+    t = np.eye(4)
+    for i in range(chain.n):
+        step = np.eye(4)
+        step[:3, :3] = np.asarray(chain.origin_rot[i]) @ expm(_skew(np.asarray(chain.axes[i])) * q[i])
+        step[:3, 3] = np.asarray(chain.origin_xyz[i])
+        t = t @ step
+    return (t @ np.r_[np.asarray(chain.tip_xyz), 1.0])[:3]
+
+
+def test_validation_names_the_joint_or_link():
+    good = dict(origin_xyz=np.zeros((4, 3)), axes=np.tile([0.0, 0, 1], (4, 1)),
+                link_masses=np.ones(4), link_coms=np.zeros((4, 3)), tip_xyz=[1.0, 0, 0],
+                joint_names=["a", "b", "c", "d"])
+    sp.SpatialChain.create(**good)
+    with pytest.raises(ValueError, match="joint 'c'.*axis"):
+        sp.SpatialChain.create(**{**good, "axes": np.array([[0, 0, 1], [0, 0, 1], [0, 0, 0],
+                                                            [0, 0, 1.0]])})
+    with pytest.raises(ValueError, match="joint 'b'.*mass"):
+        sp.SpatialChain.create(**{**good, "link_masses": [1.0, -1.0, 1.0, 1.0]})
+    rot = np.tile(np.eye(3), (4, 1, 1))
+    rot[3] *= 2
+    with pytest.raises(ValueError, match="joint 'd'.*rotation"):
+        sp.SpatialChain.create(**good, origin_rot=rot)
+    with pytest.raises(ValueError, match="link_coms"):
+        sp.SpatialChain.create(**{**good, "link_coms": np.zeros((3, 3))})
+    with pytest.raises(ValueError, match="at least 4 joints"):
+        sp.SpatialChain.create(**{**good, "axes": np.tile([0.0, 0, 1], (3, 1))})
+
+
+def test_fk_matches_homogeneous_transforms(arm11):
+    q = np.random.default_rng(0).uniform(-np.pi, np.pi, arm11.n)
+    np.testing.assert_allclose(sp.forward_kinematics(arm11, q), _fk_homogeneous(arm11, q),
+                               atol=1e-12)
+    np.testing.assert_allclose(sp.tip_transform(arm11, q)[:3, 3], _fk_homogeneous(arm11, q),
+                               atol=1e-12)
+
+
+def test_planar_chain_reproduces_planar_eta_and_fk():
+    arm = preset("planar4")
+    chain = sp.chain_from_planar(arm)
+    theta = np.random.default_rng(1).uniform(-np.pi, np.pi, (5, arm.n))
+    for t in theta:
+        q_abs = np.cumsum(t)
+        np.testing.assert_allclose(sp.tilting_moment(chain, t), planar_eta(arm, q_abs), atol=1e-12)
+        tip = sp.forward_kinematics(chain, t)
+        np.testing.assert_allclose(tip[:2], planar_fk(arm, q_abs), atol=1e-12)
+        assert abs(float(tip[2])) < 1e-12
+
+
+def test_tipping_axis_choice(arm11):
+    q = np.random.default_rng(2).uniform(-1, 1, arm11.n)
+    eta = sp.tilting_moment(arm11, q)
+    flipped = sp.TippingAxis(jnp.zeros(3), jnp.array([0.0, 0, -1]))
+    np.testing.assert_allclose(sp.tilting_moment(arm11, q, flipped), -eta, atol=1e-12)
+    shift = 0.4  # an axis 0.4 m ahead: every weight's lever arm shrinks by 0.4 m
+    ahead = sp.TippingAxis(jnp.array([shift, 0.0, 0.0]), jnp.array([0.0, 0, 1]))
+    np.testing.assert_allclose(sp.tilting_moment(arm11, q, ahead), eta - shift * arm11.total_mass,
+                               atol=1e-12)
+
+
+def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11):
+    rng = np.random.default_rng(3)
+    q, lam, target = rng.uniform(-2, 2, arm11.n), rng.normal(size=3), np.array([0.8, 0.5, 0.2])
+    axis = sp.TippingAxis(jnp.array([0.1, 0.0, 0.2]), jnp.array([0.6, 0.0, 0.8]))
+    grad, hess, h, jac = sp.lagrangian_derivatives(arm11, q, lam, target, axis)
+    np.testing.assert_allclose(grad, jax.grad(sp.lagrangian, 1)(arm11, q, lam, target, axis),
+                               atol=1e-12)
+    np.testing.assert_allclose(hess, jax.hessian(sp.lagrangian, 1)(arm11, q, lam, target, axis),
+                               atol=1e-12)
+    np.testing.assert_allclose(h, sp.constraint(arm11, q, target), atol=1e-12)
+    np.testing.assert_allclose(jac, jax.jacfwd(sp.forward_kinematics, 1)(arm11, q), atol=1e-12)
+    eps = 1e-6
+    g = jax.jit(lambda x: sp.lagrangian_derivatives(arm11, x, lam, target, axis)[0])
+    fd = np.stack([(g(q + eps * e) - g(q - eps * e)) / (2 * eps) for e in np.eye(arm11.n)])
+    np.testing.assert_allclose(hess, fd, atol=1e-7)
+
+
+def test_coin_centre_requires_yaw_then_intersecting_pitch():
+    with pytest.raises(ValueError, match="vertical .*yaw"):
+        sp.coin_centre(sp.chain_from_planar(preset("planar4")))
+    chain = sp.spatial_presets()["turntable4"]
+    origins = np.asarray(chain.origin_xyz).copy()
+    origins[1, 0] = 0.05  # pitch axis 5 cm ahead of the yaw axis
+    with pytest.raises(ValueError, match="meet the yaw axis"):
+        sp.coin_centre(sp.SpatialChain.create(
+            origins, chain.axes, chain.link_masses, chain.link_coms, chain.tip_xyz))
+
+
+def _targets(centre):
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=(N_TARGETS - 2, 3))
+    d[:, 0] = np.abs(d[:, 0]) + 0.5  # in front of the arm
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    good = centre + d * rng.uniform(1.0, 1.8, (N_TARGETS - 2, 1))
+    return np.concatenate([good, [[np.nan, 0, 0], [10.0, 0, 0]]])
+
+
+def test_rotation_alone_puts_the_training_tip_on_the_target(arm11, table11):
+    centre = jnp.asarray(table11.centre)
+    for p in _targets(table11.centre)[:-2]:
+        q0, _ = sp.warm_starts(arm11, table11.fit, centre, jnp.asarray(p))
+        for q in q0:  # both candidates: direct and over the top
+            radius = np.linalg.norm(sp.forward_kinematics(arm11, q) - table11.centre)
+            expected = table11.centre + (p - table11.centre) / np.linalg.norm(p - table11.centre) * radius
+            np.testing.assert_allclose(sp.forward_kinematics(arm11, q), expected, atol=1e-9)
+
+
+def test_coin_matches_multistart_and_reports_failures(arm11, table11):
+    targets = _targets(table11.centre)
+    sol = sp.spatial_coin_solve(table11, targets)
+    status = np.asarray(sol.status)
+    assert status[-2] == Status.NONFINITE and status[-1] == Status.UNREACHABLE
+    good = slice(0, N_TARGETS - 2)
+    assert np.all(status[good] == Status.CONVERGED)
+    tips = jax.vmap(sp.forward_kinematics, (None, 0))(arm11, jnp.asarray(sol.q[good]))
+    np.testing.assert_allclose(tips, targets[good], atol=1e-9)
+    ref = sp.multistart_solve(arm11, targets[good], n_seeds=table11.n_seeds)
+    ours = jax.tree_util.tree_map(lambda x: np.asarray(x)[good], sol)
+    assert np.all(reaches_reference(ours, ref, REFERENCE_TOL))
+
+
+def test_tracking_modes_satisfy_the_constraints(arm11, table11):
+    points = tracking.trefoil(N_TARGETS, table11.centre, 1.4, 0.12)
+    for mode in tracking.MODES:
+        result = tracking.track(table11, points, mode=mode)
+        assert np.all(result.solution.status == Status.CONVERGED), mode
+        tips = jax.vmap(sp.forward_kinematics, (None, 0))(arm11, jnp.asarray(result.solution.q))
+        np.testing.assert_allclose(tips, points, atol=1e-9)
+    with pytest.raises(ValueError, match="mode"):
+        tracking.track(table11, points, mode="bogus")

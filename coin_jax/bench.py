@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import inspect
 import json
 import os
 import platform
@@ -40,12 +39,17 @@ class BenchConfig:
     reference_seeds: int = 2048    # seeds of the global reference
     repeats: int = 5               # timed repeats after the warm-up
     single_repeats: int = 200      # repeats of the single-task latency
+    spatial_samples: int = 32      # spatial11: training samples along the x-axis
+    spatial_seeds: int = 32        # ... and multistart seeds per sample / reference target
+    spatial_tasks: int = 500       # spatial11: trefoil waypoints timed as one batch
+    spatial_reference_tasks: int = 20  # ... of which graded against the multistart
 
 
 FULL = BenchConfig()
 QUICK = BenchConfig(train_samples=40, train_seeds=128, batches=(1, 100, 10_000), circle_tasks=19,
                     random_tasks=12, multistart_tasks=2, multistart_starts=100,
-                    reference_seeds=512, repeats=3, single_repeats=50)
+                    reference_seeds=512, repeats=3, single_repeats=50, spatial_samples=12,
+                    spatial_seeds=16, spatial_tasks=50, spatial_reference_tasks=4)
 
 
 def circle_targets(n: int) -> np.ndarray:
@@ -89,8 +93,7 @@ def versions() -> dict:
 def _train(arm, samples, seeds, progress):
     """The issue's training figure is along the paper's single axis."""
     from .training import train
-    one_axis = {"n_rays": 1} if "n_rays" in inspect.signature(train).parameters else {}
-    return train(arm, samples, seeds, progress=progress, **one_axis)
+    return train(arm, samples, seeds, progress=progress, n_rays=1)
 
 
 def _median_call(fn, *args, repeats):
@@ -219,9 +222,31 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True) -> dict:
                      for k, v in peers.items()}
     p4["speedup"]["basis"] = f"peer median ms/task over coin_jax us/task at batch {largest}"
     out["planar4"] = p4
-    out["spatial11"] = {"coin_us_per_task": None, "global_rate": None,
-                        "reason": "coin_jax has no spatial 11-joint arm yet"}
+    out["spatial11"] = _spatial11(config, log)
     return out
+
+
+def _spatial11(config: BenchConfig, log) -> dict:
+    """The 11-joint preset on the trefoil knot of Fig 7 (tracking's test trajectory)."""
+    import jax
+
+    from .multistart import reaches_reference
+    from .spatial import multistart_solve, spatial_coin_solve, spatial_presets, spatial_train
+    from .timing import time_call
+    from .tracking import trefoil
+    log(f"spatial11: training {config.spatial_samples} x {config.spatial_seeds} ...")
+    table = spatial_train(spatial_presets()["spatial11"], n_samples=config.spatial_samples,
+                          n_seeds=config.spatial_seeds)
+    targets = trefoil(config.spatial_tasks, table.centre, 1.4, 0.12)
+    compile_s, run_s = time_call(lambda t: spatial_coin_solve(table, t), targets,
+                                 repeats=config.repeats)
+    sol = spatial_coin_solve(table, targets)
+    graded = np.linspace(0, len(targets) - 1, config.spatial_reference_tasks).astype(int)
+    reference = multistart_solve(table.chain, targets[graded], n_seeds=config.spatial_seeds)
+    ok = reaches_reference(jax.tree_util.tree_map(lambda x: np.asarray(x)[graded], sol), reference)
+    return {"coin_us_per_task": run_s / len(targets) * 1e6, "global_rate": float(ok.mean()),
+            "tasks": len(targets), "graded_tasks": len(graded), "compile_s": compile_s,
+            "reference": f"{config.spatial_seeds}-seed spatial multistart"}
 
 
 def _fmt(x, spec):
@@ -257,7 +282,9 @@ def format_table(result: dict) -> str:
                      f"{_fmt(v['ms_per_task'], '.2f')} ms/task, rate "
                      f"{_fmt(v['global_rate'], '.3f')} (coin {coin_rate}), "
                      f"speed-up {_fmt(speed, ',.0f')}x", goal))
-    rows.append(("spatial 11-joint", "n/a: " + result["spatial11"]["reason"], "<= 20 us"))
+    sp = result["spatial11"]
+    rows.append(("spatial 11-joint, trefoil batch", f"{sp['coin_us_per_task']:.1f} us/task, rate "
+                 f"{sp['global_rate']:.3f} ({sp['graded_tasks']} graded)", "<= 20 us"))
     width = max(len(r[0]) for r in rows)
     lines = [f"| {'figure':<{width}} | value | target |", f"|{'-' * (width + 2)}|---|---|"]
     lines += [f"| {a:<{width}} | {b} | {c} |" for a, b, c in rows]

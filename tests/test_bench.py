@@ -17,7 +17,8 @@ Q_TOL = 1e-4    # rad: ... and on every (wrapped) link angle
 
 TINY = BenchConfig(train_samples=16, train_seeds=64, batches=(1, 100), circle_tasks=3,
                    random_tasks=2, multistart_tasks=2, multistart_starts=4, reference_seeds=128,
-                   repeats=1, single_repeats=2)
+                   repeats=1, single_repeats=2, spatial_samples=6, spatial_seeds=8,
+                   spatial_tasks=8, spatial_reference_tasks=2)
 
 
 def test_bench_writes_every_key_of_the_issue(tmp_path):
@@ -35,8 +36,7 @@ def test_bench_writes_every_key_of_the_issue(tmp_path):
         assert f"vs_{peer}" in p4["speedup"]
     assert {"samples", "seeds", "seconds"} <= result["training"].keys()
     spatial = result["spatial11"]
-    assert spatial["coin_us_per_task"] is None and spatial["global_rate"] is None
-    assert spatial["reason"]
+    assert spatial["coin_us_per_task"] > 0 and 0.0 <= spatial["global_rate"] <= 1.0
     assert "one jitted task" in format_table(result)
 
 

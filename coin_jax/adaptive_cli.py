@@ -12,11 +12,12 @@ load_mass, ramp_time, base_mass, delta_eta, force_noise, max_accel, seed.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
 from pathlib import Path
+
+from .cli_types import positive_int
 
 PRESET = "case-study"
 DEFAULT_SCENARIOS = 1000
@@ -27,23 +28,13 @@ _POSITIVE = ("period", "duration", "max_speed", "servo_time", "ramp_time", "base
 _NON_NEGATIVE = ("load_mass", "delta_eta", "force_noise")
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def add_adaptive_parser(subparsers) -> None:
     """Register `adapt [--scenario PRESET|FILE.json] [--scenarios N] [--no-adapt] --out DIR`."""
     a = subparsers.add_parser("adapt", help="adaptive manipulation (Section III): case study, "
                                             "baseline without adaptation, what-if sweep")
     a.add_argument("--scenario", "--config", dest="scenario", default=PRESET,
                    help=f"{PRESET!r} (default) or FILE.json overriding its fields")
-    a.add_argument("--scenarios", type=_count, default=DEFAULT_SCENARIOS,
+    a.add_argument("--scenarios", type=positive_int, default=DEFAULT_SCENARIOS,
                    help=f"random what-if scenarios (default {DEFAULT_SCENARIOS})")
     a.add_argument("--seed", type=int, default=0, help="seed of the what-if draw (default 0)")
     a.add_argument("--no-adapt", action="store_true",

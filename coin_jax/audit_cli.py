@@ -7,25 +7,16 @@ Heavy imports (JAX, matplotlib) happen in the handler, so building the parser st
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
 
+from .cli_types import positive_int
+
 DEFAULT_GRID = (24, 72)  # radii x betas: 5 deg cells; the planar4 audit runs in < 2 min
 DEFAULT_SEEDS = 1024
 TRAINING = dict(samples=200, degree=10)  # as `coin-jax train`'s defaults
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def add_audit_parser(subparsers) -> None:
@@ -33,10 +24,10 @@ def add_audit_parser(subparsers) -> None:
     a = subparsers.add_parser("audit", help="convexity (eq 17-18) and global-optimality audit")
     a.add_argument("--arm", required=True, help="preset name or ARM.json")
     a.add_argument("--table", help="TABLE.npz from `coin-jax train` (trains first if absent)")
-    a.add_argument("--grid", nargs=2, type=_count, metavar=("NR", "NB"), default=DEFAULT_GRID,
+    a.add_argument("--grid", nargs=2, type=positive_int, metavar=("NR", "NB"), default=DEFAULT_GRID,
                    help=f"radii x betas of the workspace grid (default {DEFAULT_GRID[0]} "
                         f"{DEFAULT_GRID[1]})")
-    a.add_argument("--seeds", type=_count, default=DEFAULT_SEEDS,
+    a.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS,
                    help=f"multistart seeds per cell (reference) and per training sample "
                         f"(default {DEFAULT_SEEDS})")
     a.add_argument("--out", required=True, help="directory for report.json and the heatmaps")

@@ -268,7 +268,7 @@ def format_table(result: dict) -> str:
         (f"compile, batch {largest}", _fmt(p4["compile_s"], ".2f") + " s", "<= 3 s"),
         (f"training {tr['samples']} x {tr['seeds']}, one axis",
          _fmt(tr["seconds"], ".2f") + " s", "<= 10 s"),
-        (f"coin_jax iterations median / max", f"{p4['iterations']['median']:g} / "
+        ("coin_jax iterations median / max", f"{p4['iterations']['median']:g} / "
          f"{p4['iterations']['max']}", ""),
         ("coin_jax global rate (circle / random)", f"{_fmt(p4['global_rate'], '.3f')} ("
          f"{_fmt(p4['global_rate_by_set']['circle'], '.3f')} / "

@@ -9,17 +9,8 @@ from pathlib import Path
 from .adaptive_cli import add_adaptive_parser
 from .audit_cli import add_audit_parser
 from .bench import add_bench_parser
+from .cli_types import positive_int
 from .spatial_cli import add_spatial_parser
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _table_for(arm, table_path, samples, seeds, degree):
@@ -133,9 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("presets", help="list the built-in arms").set_defaults(func=cmd_presets)
 
     def training_options(sp, seeds_help="multistart seeds per training sample"):
-        sp.add_argument("--samples", type=_positive_int, default=200,
+        sp.add_argument("--samples", type=positive_int, default=200,
                         help="training samples along the x-axis (default 200)")
-        sp.add_argument("--seeds", type=_positive_int, default=1024,
+        sp.add_argument("--seeds", type=positive_int, default=1024,
                         help=f"{seeds_help} (default 1024)")
         sp.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
 
@@ -153,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=("coin", "paper", "multistart"), default="coin",
                    help="coin (default): rays + multistart fallback; paper: the paper's "
                         "single-axis COIN; multistart: the global reference")
-    s.add_argument("--chunk", type=_positive_int, default=65536,
+    s.add_argument("--chunk", type=positive_int, default=65536,
                    help="targets solved per batch; bounds memory (default 65536)")
     s.add_argument("--update-table", action="store_true",
                    help="add the targets the fallback solved to --table (atomic save)")

@@ -6,15 +6,17 @@ The library never changes JAX's global configuration; enable float64 yourself wi
 """
 
 from .adaptive import (Case, Scenario, Summary, Trajectory, case_study, grid_scenarios,
-                       make_scenario, random_scenarios, simulate, summarize, sweep)
+                       initial_posture, make_scenario, random_scenarios,
+                       simulate, summarize, sweep)
 from .arm import (Base, PlanarArm, arm_from_dict, load_arm, preset, preset_names, resolve_arm,
                   save_arm)
 from .audit import (FRONT_DOMAIN_DEG, Eq17, PointAudit, TaskAudit, WorkspaceAudit, audit_point,
-                    audit_report, audit_task, audit_tasks, constraint_jacobian, eq17_decomposition,
-                    kkt_matrix, lagrangian_hessian, null_space_basis, reduced_hessian,
-                    workspace_audit)
-from .coin import (METHODS, Path, candidate_starts, coin_solve, paper_warm_start, solve_with_fallback,
-                   warm_starts)
+                    audit_report, audit_task, audit_tasks, constraint_jacobian,
+                    eq17_decomposition, audit_maps, kkt_matrix,
+                    lagrangian_hessian, null_space_basis, reduced_hessian,
+                    workspace_audit, workspace_grid)
+from .coin import (METHODS, Path, candidate_starts, coin_solve, paper_warm_start,
+                   solve_with_fallback, warm_starts)
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
                          joint_positions, relative_to_absolute, wrap_angle)
 from .moment import moment_coefficients, tilting_moment, tilting_moment_direct
@@ -28,6 +30,7 @@ from .spatial import (SpatialChain, SpatialTable, TippingAxis, coin_centre, spat
                       spatial_presets, spatial_train)
 from .stability import (balancing_displacement, condition_holds, inertial_moment,
                         min_norm_lever_arm, stability_margin)
+from .timing import time_call
 from .tracking import track
 from .training import PolyFit, TrainingTable, evaluate_fit, train
 from .urdf import load_urdf
@@ -35,21 +38,23 @@ from .urdf import load_urdf
 __version__ = "0.1.0"
 
 __all__ = [
-    "spatial", "tracking", "urdf", "SpatialChain", "SpatialTable", "TippingAxis", "coin_centre",
-    "spatial_coin_solve", "spatial_presets", "spatial_train", "track", "load_urdf",
-    "Case", "Scenario", "Summary", "Trajectory", "case_study", "grid_scenarios", "make_scenario",
-    "random_scenarios", "simulate", "summarize", "sweep", "balancing_displacement",
-    "condition_holds", "inertial_moment", "min_norm_lever_arm", "stability_margin",
-    "Base", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "Path", "PlanarArm", "PointAudit", "PolyFit",
-    "STATUS_LABELS", "Solution", "SolverOptions", "Status", "TaskAudit", "TrainingTable",
-    "WorkspaceAudit", "absolute_to_relative", "arm_from_dict", "audit_point", "audit_report",
-    "audit_task", "audit_tasks", "best_candidate", "candidate_starts", "coin_solve", "com_positions", "constraint",
-    "constraint_jacobian", "eq17_decomposition", "evaluate_fit", "feasible_seeds",
-    "forward_kinematics", "jacobian", "joint_positions", "kkt_matrix", "kkt_residual",
-    "lagrangian", "lagrangian_derivatives", "lagrangian_hessian", "load_arm",
-    "moment_coefficients", "multiplier_estimate", "multistart_solve", "newton_solve", "newton_solve_batch",
-    "null_space_basis", "paper_warm_start", "preset", "preset_names", "reaches_reference",
-    "reduced_hessian", "reduced_hessian_is_pd", "relative_to_absolute", "resolve_arm",
-    "save_arm", "solve_with_fallback", "target_reachable", "tilting_moment",
-    "tilting_moment_direct", "train", "warm_starts", "workspace_audit", "wrap_angle",
+    "Base", "Case", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "Path", "PlanarArm", "PointAudit",
+    "PolyFit", "STATUS_LABELS", "Scenario", "Solution", "SolverOptions", "SpatialChain",
+    "SpatialTable", "Status", "Summary", "TaskAudit", "TippingAxis", "TrainingTable",
+    "Trajectory", "WorkspaceAudit", "absolute_to_relative", "arm_from_dict", "audit_maps",
+    "audit_point", "audit_report", "audit_task", "audit_tasks", "balancing_displacement",
+    "best_candidate", "candidate_starts", "case_study", "coin_centre", "coin_solve",
+    "com_positions", "condition_holds", "constraint", "constraint_jacobian",
+    "eq17_decomposition", "evaluate_fit", "feasible_seeds", "forward_kinematics",
+    "grid_scenarios", "inertial_moment", "initial_posture", "jacobian", "joint_positions",
+    "kkt_matrix", "kkt_residual", "lagrangian", "lagrangian_derivatives", "lagrangian_hessian",
+    "load_arm", "load_urdf", "make_scenario", "min_norm_lever_arm", "moment_coefficients",
+    "multiplier_estimate", "multistart_solve", "newton_solve", "newton_solve_batch",
+    "null_space_basis", "paper_warm_start", "preset", "preset_names", "random_scenarios",
+    "reaches_reference", "reduced_hessian", "reduced_hessian_is_pd", "relative_to_absolute",
+    "resolve_arm", "save_arm", "simulate", "solve_with_fallback", "spatial",
+    "spatial_coin_solve", "spatial_presets", "spatial_train", "stability_margin", "summarize",
+    "sweep", "target_reachable", "tilting_moment", "tilting_moment_direct", "time_call",
+    "track", "tracking", "train", "urdf", "warm_starts", "workspace_audit", "workspace_grid",
+    "wrap_angle",
 ]

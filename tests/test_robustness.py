@@ -133,3 +133,22 @@ def test_arm_json_with_wrong_types(tmp_path):
         path.write_text(json.dumps(doc))
         with pytest.raises(ValueError, match=fragment):
             load_arm(path)
+
+
+@settings(max_examples=4, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2 ** 31 - 1), split=st.sampled_from([3, 11]))  # two shapes: two compiles
+def test_results_do_not_depend_on_batch_size_or_neighbours(planar4_table, seed, split):
+    """Any sub-batch, and the same targets beside NaN/unreachable neighbours, give bitwise
+    the same answers as the whole batch (failure is per task, never contagious)."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.05, 1.7, 16)
+    b = rng.uniform(-np.pi, np.pi, 16)
+    targets = np.stack([r * np.cos(b), r * np.sin(b)], -1)
+    whole = coin_solve(planar4_table, targets)
+    part = coin_solve(planar4_table, targets[:split])
+    noisy = coin_solve(planar4_table, np.concatenate([[[np.nan, 0.0], [9.0, 9.0]], targets]))
+    for other, offset in ((part, 0), (noisy, 2)):
+        count = split if other is part else 16
+        for a, b_ in zip(whole, other):
+            np.testing.assert_array_equal(np.asarray(a)[:count], np.asarray(b_)[offset:offset + count])

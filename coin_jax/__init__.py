@@ -17,15 +17,18 @@ from .audit import (FRONT_DOMAIN_DEG, Eq17, PointAudit, TaskAudit, WorkspaceAudi
                     workspace_audit, workspace_grid)
 from .coin import (METHODS, Path, candidate_starts, coin_solve, paper_warm_start,
                    solve_with_fallback, warm_starts)
+from .implicit import coin_solve_differentiable, implicit_solution, solve_differentiable
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
                          joint_positions, relative_to_absolute, wrap_angle)
 from .moment import moment_coefficients, tilting_moment, tilting_moment_direct
 from .multistart import best_candidate, feasible_seeds, multistart_solve, reaches_reference
 from .newton import (STATUS_LABELS, Solution, SolverOptions, Status, newton_solve,
                      newton_solve_batch, target_reachable)
+from .precision import FLOAT32_TOL, float32_options, options_for_dtype
 from .problem import (constraint, kkt_residual, lagrangian, lagrangian_derivatives,
                       multiplier_estimate, reduced_hessian_is_pd)
 from . import spatial, tracking, urdf
+from .sharding import coin_solve_sharded, multistart_solve_sharded, resolve_devices
 from .spatial import (SpatialChain, SpatialTable, TippingAxis, coin_centre, spatial_coin_solve,
                       spatial_presets, spatial_train)
 from .stability import (balancing_displacement, condition_holds, inertial_moment,
@@ -38,6 +41,9 @@ from .urdf import load_urdf
 __version__ = "0.1.0"
 
 __all__ = [
+    "coin_solve_differentiable", "implicit_solution", "solve_differentiable", "FLOAT32_TOL",
+    "float32_options", "options_for_dtype", "coin_solve_sharded", "multistart_solve_sharded",
+    "resolve_devices",
     "Base", "Case", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "Path", "PlanarArm", "PointAudit",
     "PolyFit", "STATUS_LABELS", "Scenario", "Solution", "SolverOptions", "SpatialChain",
     "SpatialTable", "Status", "Summary", "TaskAudit", "TippingAxis", "TrainingTable",

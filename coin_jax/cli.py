@@ -13,13 +13,32 @@ from .cli_types import positive_int
 from .spatial_cli import add_spatial_parser
 
 
-def _table_for(arm, table_path, samples, seeds, degree):
-    from .training import TrainingTable, train
+def _table_for(arm, table_path, samples, seeds, degree, devices=None):
+    from .training import TrainingTable
     if table_path:
         return TrainingTable.load(table_path, arm)
     print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds on each "
           "of 7 rays; save a table with `coin-jax train` to skip this)", file=sys.stderr)
-    return train(arm, samples, seeds, degree, progress=True)
+    return _train(arm, samples, seeds, degree, devices)
+
+
+def _train(arm, samples, seeds, degree, devices):
+    import functools
+
+    from .training import train
+    if devices is None:
+        return train(arm, samples, seeds, degree, progress=True)
+    from .sharding import multistart_solve_sharded
+    return train(arm, samples, seeds, degree, progress=True,
+                 global_search=functools.partial(multistart_solve_sharded, devices=devices))
+
+
+def _devices(spec):
+    """--devices: None keeps the single-device path; otherwise a list of JAX devices."""
+    if spec is None:
+        return None
+    from .sharding import resolve_devices
+    return resolve_devices(spec)
 
 
 def cmd_presets(args) -> None:
@@ -34,10 +53,9 @@ def cmd_presets(args) -> None:
 
 def cmd_train(args) -> None:
     from .arm import resolve_arm
-    from .training import train
     arm = resolve_arm(args.arm)
     _check_writable(args.out)
-    table = train(arm, args.samples, args.seeds, args.degree, progress=True)
+    table = _train(arm, args.samples, args.seeds, args.degree, _devices(args.devices))
     table.save(args.out)
     report = table.fit_report()
     print(f"trained {arm.name}: {args.samples} samples, jumps at R = "
@@ -47,6 +65,7 @@ def cmd_train(args) -> None:
 
 
 def cmd_solve(args) -> None:
+    import functools
     import itertools
 
     import numpy as np
@@ -63,10 +82,17 @@ def cmd_solve(args) -> None:
     _check_writable(args.out)
     if args.update_table and (args.method != "coin" or not args.table):
         raise ValueError("--update-table: needs --table and --method coin")
+    devices = _devices(args.devices)
     chunks = iter_tasks(args.tasks, args.chunk)
     first = next(chunks)  # the header and first rows are checked before any training
     table = None if args.method == "multistart" else \
-        _table_for(arm, args.table, args.samples, args.seeds, args.degree)
+        _table_for(arm, args.table, args.samples, args.seeds, args.degree, devices)
+    if devices is None:
+        batch_solve, global_search = coin_solve, multistart_solve
+    else:
+        from .sharding import coin_solve_sharded, multistart_solve_sharded
+        batch_solve = functools.partial(coin_solve_sharded, devices=devices)
+        global_search = functools.partial(multistart_solve_sharded, devices=devices)
 
     batch = len(first)  # a short file is one batch; otherwise every chunk is padded to it
 
@@ -76,11 +102,11 @@ def cmd_solve(args) -> None:
         padded = np.concatenate([targets, np.repeat(targets[:1], batch - size, 0)])
         path = np.zeros(batch, np.int8)
         if args.method == "multistart":
-            sol = multistart_solve(arm, padded, n_seeds=args.seeds)
+            sol = global_search(arm, padded, n_seeds=args.seeds)
         elif args.method == "paper":
-            sol = as_numpy(coin_solve(table, padded, "paper"))
+            sol = as_numpy(batch_solve(table, padded, "paper"))
         else:
-            sol, path = solve_with_fallback(table, padded)
+            sol, path = solve_with_fallback(table, padded, solver=batch_solve)
         return type(sol)(*(a[:size] for a in sol)), path[:size]
 
     counts = np.zeros(len(STATUS_LABELS), int)
@@ -129,6 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--seeds", type=positive_int, default=1024,
                         help=f"{seeds_help} (default 1024)")
         sp.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
+        sp.add_argument("--devices", help="shard over JAX devices: all, local, a count, or "
+                                          "ids like 0,2, (default: one device)")
 
     t = sub.add_parser("train", help="train along the x-axis and save a table")
     t.add_argument("--arm", required=True, help="preset name or ARM.json")

@@ -134,14 +134,15 @@ class Path(enum.IntEnum):
 
 def solve_with_fallback(table: TrainingTable, targets, options: SolverOptions = SolverOptions(),
                         n_candidates: int = DEFAULT_CANDIDATES, fallback_seeds: int = 64,
-                        seed: int = 0, progress: bool = False):
+                        seed: int = 0, progress: bool = False, solver=None):
     """COIN, then a small multistart on the compacted batch of the targets it failed.
 
     Targets that are unreachable or not finite are not retried. Returns the merged
-    `Solution` (NumPy arrays) and the `Path` of every task.
+    `Solution` (NumPy arrays) and the `Path` of every task. `solver` replaces `coin_solve`
+    for the first pass (same signature; e.g. `sharding.coin_solve_sharded` with devices).
     """
     targets = np.asarray(targets, dtype=float)
-    sol = as_numpy(coin_solve(table, targets, "coin", options, n_candidates))
+    sol = as_numpy((solver or coin_solve)(table, targets, "coin", options, n_candidates))
     retry = np.flatnonzero((sol.status != Status.CONVERGED) & (sol.status != Status.UNREACHABLE)
                            & np.all(np.isfinite(targets), axis=1))
     path = np.full(len(targets), Path.WARM_START, dtype=np.int8)

@@ -284,10 +284,12 @@ def _pad_segments(fit: PolyFit, k_max: int) -> PolyFit:
 
 
 def train(arm: PlanarArm, n_samples: int = 200, n_seeds: int = 1024, degree: int = 10,
-          seed: int = 0, progress: bool = False, n_rays: int = 7) -> TrainingTable:
+          seed: int = 0, progress: bool = False, n_rays: int = 7,
+          global_search=multistart_solve) -> TrainingTable:
     """Globally solve targets along `n_rays` rays over [0, pi] and fit sigma(R) (eq 19).
 
-    n_rays = 1 is the paper's single x-axis.
+    n_rays = 1 is the paper's single x-axis. `global_search` is the multistart used (same
+    signature as `multistart_solve`; e.g. `sharding.multistart_solve_sharded` with devices).
     """
     if n_samples < 2:
         raise ValueError(f"samples: need at least 2, got {n_samples}")
@@ -301,7 +303,7 @@ def train(arm: PlanarArm, n_samples: int = 200, n_seeds: int = 1024, degree: int
     directions = training_directions(n_rays)
     targets = (radii[None, :, None] * np.stack([np.cos(directions), np.sin(directions)], -1)
                [:, None, :]).reshape(-1, 2)
-    sol = multistart_solve(arm, targets, n_seeds=n_seeds, seed=seed, progress=progress)
+    sol = global_search(arm, targets, n_seeds=n_seeds, seed=seed, progress=progress)
     shape = (n_rays, n_samples)
     found = (np.asarray(sol.status) == Status.CONVERGED).reshape(shape)
     nan = lambda a: np.where(found[..., None], np.asarray(a).reshape(*shape, -1), np.nan)  # noqa: E731

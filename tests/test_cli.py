@@ -127,3 +127,19 @@ def test_console_script_entry_point(tmp_path):
     result = subprocess.run([sys.executable, "-m", "coin_jax.cli", "presets"],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and "planar4" in result.stdout
+
+
+def test_solve_with_devices_matches_the_single_device_path(tmp_path, table_file, capsys):
+    """--devices goes through coin_jax.sharding (one device here; 8 in test_sharding.py)."""
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n3.0,0.0\n0.9,-0.2\n")
+    outs = []
+    for extra in ([], ["--devices", "1"]):
+        out = tmp_path / f"out{len(extra)}.csv"
+        code, _, _ = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out", out,
+                          "--table", table_file, *extra], capsys)
+        assert code == 0
+        outs.append(out.read_text())
+    assert outs[0] == outs[1]
+    code, _, err = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out",
+                        tmp_path / "x.csv", "--table", table_file, "--devices", "nine"], capsys)
+    assert code == 2 and "--devices" in err

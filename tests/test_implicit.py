@@ -1,0 +1,109 @@
+"""Implicit-function derivatives of the optimum against central finite differences of
+re-solved optima."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from coin_jax import Status, coin_solve, lagrangian, multistart_solve, newton_solve
+from coin_jax.newton import SolverOptions
+from coin_jax.implicit import coin_solve_differentiable, implicit_solution, solve_differentiable
+
+FD_STEP = 1e-5     # central-difference step (m, kg)
+FD_RTOL = 1e-6     # agreement of the derivatives with the finite differences, relative ...
+FD_ATOL = 1e-7     # ... and absolute
+RESOLVE = SolverOptions(tol=1e-14, max_iter=50)  # the finite differences need tight optima
+TARGETS = np.array([[1.0, 0.6], [1.4, -0.2], [0.7, 0.9]])  # generic points, away from jumps
+
+
+@pytest.fixture(scope="module")
+def optima(planar4):
+    sol = multistart_solve(planar4, TARGETS, n_seeds=256)
+    assert np.all(sol.status == Status.CONVERGED)
+    return sol
+
+
+_newton = jax.jit(newton_solve, static_argnames="options")
+
+
+def _resolve(arm, target, sol):
+    """The optimum for perturbed inputs, from the unperturbed one (same local family)."""
+    out = _newton(arm, jnp.asarray(target), sol.q, sol.lam, RESOLVE)
+    assert out.status == Status.CONVERGED
+    return out
+
+
+def _close(derivative, fd):
+    np.testing.assert_allclose(derivative, fd, rtol=FD_RTOL, atol=FD_ATOL)
+
+
+def _task(optima, i):
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x[i]), optima)
+
+
+@jax.jit
+def _target_derivatives(arm, target, q, lam):
+    """Forward-mode d q*/d target, d eta*/d target and reverse-mode d eta*/d target."""
+    def q_eta(t):
+        sol = solve_differentiable(arm, t, q, lam)
+        return sol.q, sol.eta
+    return (*jax.jacfwd(q_eta)(target),
+            jax.grad(lambda t: solve_differentiable(arm, t, q, lam).eta)(target))
+
+
+@pytest.mark.parametrize("i", range(len(TARGETS)))
+def test_target_derivatives_match_finite_differences(planar4, optima, i):
+    sol = _task(optima, i)
+    jac_q, jac_eta, grad_eta = _target_derivatives(planar4, jnp.asarray(TARGETS[i]), sol.q,
+                                                   sol.lam)
+    for k in range(2):
+        e = np.eye(2)[k] * FD_STEP
+        plus, minus = _resolve(planar4, TARGETS[i] + e, sol), _resolve(planar4, TARGETS[i] - e, sol)
+        _close(jac_q[:, k], (plus.q - minus.q) / (2 * FD_STEP))
+        _close(jac_eta[k], (plus.eta - minus.eta) / (2 * FD_STEP))
+    _close(grad_eta, jac_eta)  # reverse mode (the transposed tangent map) = forward mode
+    _close(grad_eta, -sol.lam)  # envelope theorem: d eta*/d P = dL/dP = -lam*
+
+
+@jax.jit
+def _arm_jacobian(arm, targets, optima):
+    return jax.jacrev(lambda a: jax.vmap(implicit_solution, (None, 0, 0))(a, targets, optima).eta)(
+        arm)
+
+
+@pytest.mark.parametrize("field", ["link_masses", "link_lengths", "com_offsets"])
+def test_arm_derivatives_match_finite_differences(planar4, optima, field):
+    # d eta* / d theta for every target and every link: (T, n)
+    grads = getattr(_arm_jacobian(planar4, jnp.asarray(TARGETS), optima), field)
+    base = getattr(planar4, field)
+    for j in range(planar4.n):
+        plus = dataclasses.replace(planar4, **{field: base.at[j].add(FD_STEP)})
+        minus = dataclasses.replace(planar4, **{field: base.at[j].add(-FD_STEP)})
+        for i in range(len(TARGETS)):
+            sol = _task(optima, i)
+            fd = (_resolve(plus, TARGETS[i], sol).eta - _resolve(minus, TARGETS[i], sol).eta) \
+                / (2 * FD_STEP)
+            _close(grads[i, j], fd)
+    # envelope theorem: d eta*/d theta = dL/d theta at the fixed optimum (q*, lam*)
+    envelope = jax.vmap(jax.grad(lagrangian), (None, 0, 0, 0))(
+        planar4, jnp.asarray(optima.q), jnp.asarray(optima.lam), jnp.asarray(TARGETS))
+    _close(grads, getattr(envelope, field))
+
+
+def test_coin_solve_differentiable_matches_coin_solve_and_jits(planar4_table):
+    targets = jnp.asarray(TARGETS)
+
+    @jax.jit
+    def total_eta(t):
+        sol = coin_solve_differentiable(planar4_table, t)
+        return jnp.sum(sol.eta), sol
+
+    (_, sol), grad = jax.value_and_grad(total_eta, has_aux=True)(targets)
+    plain = coin_solve(planar4_table, targets)
+    np.testing.assert_array_equal(sol.status, plain.status)
+    np.testing.assert_allclose(sol.eta, plain.eta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sol.q, plain.q, rtol=0, atol=1e-12)
+    _close(grad, -sol.lam)  # per target, d eta*/d P = -lam* (envelope theorem)

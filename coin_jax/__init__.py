@@ -20,6 +20,8 @@ from .coin import (METHODS, Path, candidate_starts, coin_solve, paper_warm_start
 from .implicit import coin_solve_differentiable, implicit_solution, solve_differentiable
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
                          joint_positions, relative_to_absolute, wrap_angle)
+from .limits import (LimitOptions, coin_solve_limited, multistart_solve_limited,
+                     newton_solve_limited, train_limited)
 from .moment import moment_coefficients, tilting_moment, tilting_moment_direct
 from .multistart import best_candidate, feasible_seeds, multistart_solve, reaches_reference
 from .newton import (STATUS_LABELS, Solution, SolverOptions, Status, newton_solve,
@@ -41,6 +43,8 @@ from .urdf import load_urdf
 __version__ = "0.1.0"
 
 __all__ = [
+    "LimitOptions", "coin_solve_limited", "multistart_solve_limited", "newton_solve_limited",
+    "train_limited",
     "coin_solve_differentiable", "implicit_solution", "solve_differentiable", "FLOAT32_TOL",
     "float32_options", "options_for_dtype", "coin_solve_sharded", "multistart_solve_sharded",
     "resolve_devices",

@@ -80,6 +80,11 @@ class PlanarArm:
         return cls(jnp.asarray(lengths), jnp.asarray(masses), jnp.asarray(coms),
                    jnp.asarray(limits), name, _base(base))
 
+    @property
+    def has_limits(self) -> bool:
+        """Any finite joint limit (then use `coin_jax.limits`; the other solvers ignore them)."""
+        return bool(np.isfinite(np.asarray(self.joint_limits)).any())
+
     # ----- reachable workspace: an annulus r_min <= |P| <= r_max about the base joint
     @property
     def reach(self) -> float:

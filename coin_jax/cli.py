@@ -13,24 +13,34 @@ from .cli_types import positive_int
 from .spatial_cli import add_spatial_parser
 
 
-def _table_for(arm, table_path, samples, seeds, degree, devices=None):
+def _table_for(arm, table_path, samples, seeds, degree, devices=None, limited=False):
     from .training import TrainingTable
     if table_path:
         return TrainingTable.load(table_path, arm)
     print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds on each "
           "of 7 rays; save a table with `coin-jax train` to skip this)", file=sys.stderr)
-    return _train(arm, samples, seeds, degree, devices)
+    return _train(arm, samples, seeds, degree, devices, limited)
 
 
-def _train(arm, samples, seeds, degree, devices):
+def _train(arm, samples, seeds, degree, devices, limited=False):
     import functools
 
     from .training import train
+    if limited:
+        if devices is not None:
+            raise ValueError("--devices: not supported for arms with joint_limits yet")
+        from .limits import train_limited
+        return train_limited(arm, samples, seeds, degree, progress=True)
     if devices is None:
         return train(arm, samples, seeds, degree, progress=True)
     from .sharding import multistart_solve_sharded
     return train(arm, samples, seeds, degree, progress=True,
                  global_search=functools.partial(multistart_solve_sharded, devices=devices))
+
+
+def _limited(arm, args) -> bool:
+    """Arms with joint_limits go through coin_jax.limits unless --ignore-limits."""
+    return arm.has_limits and not args.ignore_limits
 
 
 def _devices(spec):
@@ -55,7 +65,8 @@ def cmd_train(args) -> None:
     from .arm import resolve_arm
     arm = resolve_arm(args.arm)
     _check_writable(args.out)
-    table = _train(arm, args.samples, args.seeds, args.degree, _devices(args.devices))
+    table = _train(arm, args.samples, args.seeds, args.degree, _devices(args.devices),
+                   _limited(arm, args))
     table.save(args.out)
     report = table.fit_report()
     print(f"trained {arm.name}: {args.samples} samples, jumps at R = "
@@ -83,10 +94,16 @@ def cmd_solve(args) -> None:
     if args.update_table and (args.method != "coin" or not args.table):
         raise ValueError("--update-table: needs --table and --method coin")
     devices = _devices(args.devices)
+    limited = _limited(arm, args)
+    if limited and args.method == "paper":
+        raise ValueError("--method paper: the paper's method has no joint limits; "
+                         "use --ignore-limits or another method")
+    if limited and args.update_table:
+        raise ValueError("--update-table: not supported for arms with joint_limits yet")
     chunks = iter_tasks(args.tasks, args.chunk)
     first = next(chunks)  # the header and first rows are checked before any training
     table = None if args.method == "multistart" else \
-        _table_for(arm, args.table, args.samples, args.seeds, args.degree, devices)
+        _table_for(arm, args.table, args.samples, args.seeds, args.degree, devices, limited)
     if devices is None:
         batch_solve, global_search = coin_solve, multistart_solve
     else:
@@ -101,7 +118,11 @@ def cmd_solve(args) -> None:
         size = len(targets)
         padded = np.concatenate([targets, np.repeat(targets[:1], batch - size, 0)])
         path = np.zeros(batch, np.int8)
-        if args.method == "multistart":
+        if limited:
+            from .limits import coin_solve_limited, multistart_solve_limited
+            sol, _ = multistart_solve_limited(arm, padded, n_seeds=args.seeds) \
+                if args.method == "multistart" else coin_solve_limited(table, padded)
+        elif args.method == "multistart":
             sol = global_search(arm, padded, n_seeds=args.seeds)
         elif args.method == "paper":
             sol = as_numpy(batch_solve(table, padded, "paper"))
@@ -122,7 +143,8 @@ def cmd_solve(args) -> None:
             rescued.append((targets[hit], sol.q[hit], sol.lam[hit]))
             bar.update(len(targets))
     extra = [np.concatenate(parts) for parts in zip(*rescued)]
-    note = f"; {len(extra[0])} needed the multistart fallback" if args.method == "coin" else ""
+    note = f"; {len(extra[0])} needed the multistart fallback" \
+        if args.method == "coin" and not limited else ""
     if args.update_table and len(extra[0]):
         table.with_extra_samples(*extra).save(args.table)
         note += f", added to {args.table}"
@@ -157,6 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
         sp.add_argument("--devices", help="shard over JAX devices: all, local, a count, or "
                                           "ids like 0,2, (default: one device)")
+        sp.add_argument("--ignore-limits", action="store_true",
+                        help="solve without the arm's joint_limits (default: respect them)")
 
     t = sub.add_parser("train", help="train along the x-axis and save a table")
     t.add_argument("--arm", required=True, help="preset name or ARM.json")

@@ -249,10 +249,13 @@ class TrainingTable:
 
 
 def same_arm(a: PlanarArm, b: PlanarArm) -> bool:
+    """Same parameters, joint limits included (a table trained without limits is not one
+    trained with them)."""
     return a.n == b.n and all(
         np.allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=0)
         for x, y in ((a.link_lengths, b.link_lengths), (a.link_masses, b.link_masses),
-                     (a.com_offsets, b.com_offsets)))
+                     (a.com_offsets, b.com_offsets))) \
+        and np.array_equal(np.asarray(a.joint_limits), np.asarray(b.joint_limits))
 
 
 def _arm_summary(arm: PlanarArm) -> str:

@@ -143,3 +143,22 @@ def test_solve_with_devices_matches_the_single_device_path(tmp_path, table_file,
     code, _, err = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out",
                         tmp_path / "x.csv", "--table", table_file, "--devices", "nine"], capsys)
     assert code == 2 and "--devices" in err
+
+
+def test_arm_with_joint_limits_is_solved_within_them(tmp_path, capsys):
+    limits = [[-2.2, 2.2]] * 4
+    arm = write(tmp_path / "arm.json", json.dumps(
+        {"kind": "planar", "name": "limited", "link_lengths": [0.5, 0.5, 0.4, 0.3],
+         "link_masses": [4, 3, 2, 1], "joint_limits": limits}))
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.0,0.3\n0.5,-0.2\n")
+    out = tmp_path / "out.csv"
+    code, _, _ = run(["solve", "--arm", arm, "--tasks", tasks, "--out", out, "--samples", 24,
+                      "--seeds", 48], capsys)
+    assert code == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [r["status"] for r in rows] == ["converged", "converged"]
+    theta = np.array([[float(r[f"theta{i}"]) for i in range(1, 5)] for r in rows])
+    assert np.all(np.abs(theta) <= 2.2 + 1e-9)
+    code, _, err = run(["solve", "--arm", arm, "--tasks", tasks, "--out", out, "--method",
+                        "paper", "--samples", 24, "--seeds", 48], capsys)
+    assert code == 2 and "--ignore-limits" in err

@@ -1,0 +1,210 @@
+"""Joint limits (issue 8 part 1): interior-point solve against scipy SLSQP, the unconstrained
+solver on arms without limits, active-limit reports, COIN within limits."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from coin_jax import (PlanarArm, SolverOptions, Status, absolute_to_relative, coin_solve,
+                      feasible_seeds, moment_coefficients, multiplier_estimate,
+                      multistart_solve, newton_solve, preset, wrap_angle)
+from coin_jax.limits import (LimitOptions, coin_solve_limited, multistart_solve_limited,
+                             newton_solve_limited, project_into_limits, solve_limited_batch,
+                             train_limited)
+
+ETA_TOL = 1e-7          # kg m: limited optimum vs SLSQP's best, and vs the unconstrained solver
+FEASIBILITY_TOL = 1e-9  # m for |h|, rad for a joint beyond its limit
+N_TASKS = 16
+# every limited solve below runs through solve_limited_batch's fixed-size block: one compilation
+solve_free = jax.jit(jax.vmap(newton_solve, (None, 0, 0, 0, None)), static_argnums=4)
+
+
+def with_limits(arm, limits):
+    return PlanarArm.create(arm.link_lengths, arm.link_masses, arm.com_offsets, limits)
+
+
+def random_targets(arm, rng, count):
+    r = rng.uniform(arm.inner_reach + 0.1, 0.95 * arm.reach, count)
+    a = rng.uniform(-np.pi, np.pi, count)
+    return np.stack([r * np.cos(a), r * np.sin(a)], 1)
+
+
+def slsqp_best(arm, target, starts):
+    """scipy SLSQP with the limits as linear inequalities on theta = D q; the lowest eta over
+    the starts among feasible successful runs (inf if none)."""
+    l, a = np.asarray(arm.link_lengths), np.asarray(moment_coefficients(arm))
+    lim = np.asarray(arm.joint_limits)
+    n = arm.n
+    diff = np.eye(n) - np.eye(n, k=-1)
+    keep = np.isfinite(np.concatenate([lim[:, 0], lim[:, 1]]))
+    g_mat, b = np.concatenate([diff, -diff])[keep], np.concatenate([lim[:, 0], -lim[:, 1]])[keep]
+    cons = [{"type": "eq", "fun": lambda q: np.array([l @ np.cos(q), l @ np.sin(q)]) - target,
+             "jac": lambda q: np.stack([-l * np.sin(q), l * np.cos(q)])},
+            {"type": "ineq", "fun": lambda q: g_mat @ q - b, "jac": lambda q: g_mat}]
+    best = np.inf
+    for q0 in starts:
+        r = minimize(lambda q: a @ np.cos(q), q0, jac=lambda q: -a * np.sin(q), method="SLSQP",
+                     constraints=cons, options={"maxiter": 300, "ftol": 1e-14})
+        gap = np.max(np.abs(np.array([l @ np.cos(r.x), l @ np.sin(r.x)]) - target))
+        if r.success and gap <= FEASIBILITY_TOL and np.all(g_mat @ r.x - b >= -FEASIBILITY_TOL):
+            best = min(best, float(r.fun))
+    return best
+
+
+def task(sol, t):
+    """Task t of a batched Solution, as NumPy."""
+    return type(sol)(*(np.asarray(x[t]) for x in sol))
+
+
+def assert_feasible(arm, target, sol, active):
+    lim = np.asarray(arm.joint_limits)
+    theta = np.asarray(absolute_to_relative(sol.q))
+    assert np.all(theta >= lim[:, 0] - FEASIBILITY_TOL)
+    assert np.all(theta <= lim[:, 1] + FEASIBILITY_TOL)
+    l = np.asarray(arm.link_lengths)
+    reach = np.array([l @ np.cos(sol.q), l @ np.sin(sol.q)])
+    assert np.max(np.abs(reach - target)) <= FEASIBILITY_TOL
+    # an active limit is met with equality; a limit is never active where none is set
+    active = np.asarray(active)
+    assert not np.any(active & ~np.isfinite(lim))
+    np.testing.assert_allclose(np.broadcast_to(theta[:, None], lim.shape)[active], lim[active],
+                               atol=1e-8)
+
+
+def test_no_limits_reproduces_the_unconstrained_solver():
+    arm = preset("planar4")
+    rng = np.random.default_rng(0)
+    targets = jnp.asarray(random_targets(arm, rng, N_TASKS))
+    q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(
+        arm, targets, jax.random.PRNGKey(1), 1)[:, 0]
+    lam0 = multiplier_estimate(arm, q0)
+    free = solve_free(arm, targets, q0, lam0, SolverOptions(max_iter=LimitOptions().max_iter))
+    limited, active = solve_limited_batch(arm, targets, q0, lam0)
+    np.testing.assert_array_equal(limited.status, free.status)
+    ok = np.asarray(free.status) == Status.CONVERGED
+    assert ok.sum() >= N_TASKS // 2
+    np.testing.assert_allclose(limited.eta[ok], free.eta[ok], atol=ETA_TOL)
+    np.testing.assert_allclose(wrap_angle(limited.q - free.q)[ok], 0.0, atol=1e-6)
+    np.testing.assert_allclose(limited.lam[ok], free.lam[ok], atol=1e-6)
+    assert not np.any(active)
+
+
+def test_no_limits_coin_matches_coin_solve(planar4, planar4_table):
+    arm, table = planar4, planar4_table
+    targets = random_targets(arm, np.random.default_rng(2), 32)
+    free = coin_solve(table, targets)
+    limited, active = coin_solve_limited(table, targets)
+    np.testing.assert_array_equal(limited.status, free.status)
+    ok = np.asarray(free.status) == Status.CONVERGED
+    np.testing.assert_allclose(limited.eta[ok], free.eta[ok], atol=ETA_TOL)
+    assert not np.any(active)
+
+
+@pytest.mark.parametrize("arm_seed, n", [(0, 4), (1, 4), (2, 5)])
+def test_matches_slsqp_on_random_arms(arm_seed, n):
+    rng = np.random.default_rng(10 + arm_seed)
+    lengths = rng.uniform(0.2, 0.6, n)
+    centre = rng.uniform(-0.5, 0.5, n)
+    half = rng.uniform(1.2, 2.6, n)
+    limits = np.stack([centre - half, centre + half], 1)
+    limits[rng.integers(n)] = [-np.inf, np.inf]  # one joint without limits
+    arm = PlanarArm.create(lengths, rng.uniform(0.5, 4.0, n), joint_limits=limits)
+    targets = random_targets(arm, rng, 4)
+    sol, active = multistart_solve_limited(arm, targets, n_seeds=64)
+    finite = np.where(np.isfinite(limits), limits, np.array([-np.pi, np.pi]))
+    compared = 0
+    for t, target in enumerate(targets):
+        # SLSQP from our answer's neighbourhood and from random starts inside the limits
+        starts = [sol.q[t] + rng.normal(0, 0.02, n) for _ in range(2)] + \
+            [np.cumsum(rng.uniform(finite[:, 0], finite[:, 1])) for _ in range(8)]
+        reference = slsqp_best(arm, target, starts)
+        if sol.status[t] != Status.CONVERGED:  # only where SLSQP finds no feasible posture either
+            assert not np.isfinite(reference), (sol.status[t], reference)
+            continue
+        assert_feasible(arm, target, task(sol, t), active[t])
+        assert np.isfinite(reference)
+        assert abs(sol.eta[t] - reference) <= ETA_TOL, (sol.eta[t], reference)
+        compared += 1
+    assert compared >= 2
+
+
+def test_limit_that_excludes_the_unconstrained_optimum():
+    arm = preset("planar4")
+    target = np.array([1.1, 0.4])
+    free = multistart_solve(arm, target[None], n_seeds=256)
+    theta = np.asarray(absolute_to_relative(free.q[0]))
+    j = int(np.argmax(np.abs(theta)))
+    limits = np.tile([-3.0, 3.0], (4, 1))
+    side = 1 if theta[j] > 0 else 0  # cut the optimum's joint 0.3 rad short of it
+    limits[j, side] = theta[j] - np.sign(theta[j]) * 0.3
+    limited_arm = with_limits(arm, limits)
+    sol, active = multistart_solve_limited(limited_arm, target[None], n_seeds=64)
+    assert sol.status[0] == Status.CONVERGED
+    assert_feasible(limited_arm, target, task(sol, 0), active[0])
+    assert active[0, j, side] and active[0].sum() >= 1
+    assert sol.eta[0] >= free.eta[0] - ETA_TOL
+    assert sol.eta[0] > free.eta[0] + 1e-3  # the cut costs tilting moment
+    starts = [sol.q[0] + 0.02, free.q[0]] + [np.cumsum(np.random.default_rng(3).uniform(
+        limits[:, 0], limits[:, 1])) for _ in range(6)]
+    assert abs(sol.eta[0] - slsqp_best(limited_arm, target, starts)) <= ETA_TOL
+    # the local solve from the unconstrained optimum (projected inside) reaches it too
+    q0 = jnp.broadcast_to(project_into_limits(limited_arm, jnp.asarray(free.q[0])), (N_TASKS, 4))
+    local, local_active = solve_limited_batch(limited_arm, np.tile(target, (N_TASKS, 1)), q0,
+                                              multiplier_estimate(limited_arm, q0))
+    assert local.status[0] == Status.CONVERGED
+    assert abs(local.eta[0] - sol.eta[0]) <= ETA_TOL
+    np.testing.assert_array_equal(local_active[0], active[0])
+
+
+def test_statuses_and_shapes():
+    arm = with_limits(preset("planar4"), np.tile([-2.5, 2.5], (4, 1)))
+    targets = np.tile([1.0, 0.2], (N_TASKS, 1))
+    targets[1] = [5.0, 0.0]       # beyond reach
+    targets[2] = [np.nan, 0.0]
+    targets[3] = [1.7, 0.0]       # only the stretched arm reaches it
+    q0 = np.tile(np.cumsum([0.6, -0.8, 0.5, -0.4]), (N_TASKS, 1))
+    q0[3] = 0.0
+    sol, active = solve_limited_batch(arm, targets, q0, np.zeros((N_TASKS, 2)))
+    assert active.shape == (N_TASKS, 4, 2) and active.dtype == bool
+    assert sol.status[0] == Status.CONVERGED
+    assert sol.status[1] == Status.UNREACHABLE
+    assert sol.status[2] == Status.NONFINITE
+    assert sol.status[3] == Status.SINGULAR
+    assert sol.iterations[1] == sol.iterations[2] == 0
+    # a task's answer does not depend on its batch; the one-task API under jit and vmap agrees
+    alone, _ = solve_limited_batch(arm, targets[:1], q0[:1], np.zeros((1, 2)))
+    np.testing.assert_array_equal(alone.q[0], sol.q[0])
+    vmapped, vmapped_active = jax.jit(jax.vmap(newton_solve_limited, (None, 0, 0, 0)))(
+        arm, jnp.asarray(targets), jnp.asarray(q0), jnp.zeros((N_TASKS, 2)))
+    np.testing.assert_array_equal(vmapped.status, sol.status)
+    np.testing.assert_array_equal(vmapped.iterations, sol.iterations)
+    np.testing.assert_allclose(vmapped.q[0], sol.q[0], atol=1e-12)
+    np.testing.assert_array_equal(vmapped_active, active)
+
+
+def test_projection_moves_starts_inside():
+    limits = np.array([[-1.0, 1.0], [0.5, 2.0], [-np.inf, np.inf], [-0.2, np.inf]])
+    arm = with_limits(preset("planar4"), limits)
+    q = jax.random.uniform(jax.random.PRNGKey(0), (64, 4), minval=-10, maxval=10)
+    theta = np.asarray(absolute_to_relative(project_into_limits(arm, q)))
+    assert np.all(theta > limits[:, 0]) and np.all(theta < limits[:, 1])
+    assert np.all(np.abs(theta[:, 2]) <= np.pi)
+    inside = jnp.cumsum(jnp.array([0.3, 1.0, 0.1, 0.4]))  # already inside: unchanged
+    np.testing.assert_allclose(project_into_limits(arm, inside), inside, atol=1e-12)
+
+
+def test_coin_within_limits_reaches_the_limited_multistart():
+    arm = with_limits(preset("planar4"), np.tile([-2.2, 2.2], (4, 1)))
+    table = train_limited(arm, n_samples=24, n_seeds=64, n_rays=3)
+    targets = random_targets(arm, np.random.default_rng(4), 32)
+    sol, active = coin_solve_limited(table, targets)
+    reference, _ = multistart_solve_limited(arm, targets, n_seeds=64)
+    ok = np.asarray(sol.status) == Status.CONVERGED
+    for t in np.flatnonzero(ok):
+        assert_feasible(arm, targets[t], task(sol, t), active[t])
+    found = reference.status == Status.CONVERGED
+    reached = ok & (np.asarray(sol.eta) <= reference.eta + ETA_TOL)
+    assert reached[found].mean() >= 0.75
+    assert np.asarray(active).any()  # these limits bind somewhere in the workspace

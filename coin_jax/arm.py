@@ -85,6 +85,12 @@ class PlanarArm:
         """Any finite joint limit (then use `coin_jax.limits`; the other solvers ignore them)."""
         return bool(np.isfinite(np.asarray(self.joint_limits)).any())
 
+    @property
+    def mirror_symmetric(self) -> bool:
+        """lo = -hi for every joint: the mirror q -> -q (DESIGN.md fact 1) keeps the limits."""
+        limits = np.asarray(self.joint_limits)
+        return bool(np.all(limits[:, 0] == -limits[:, 1]))
+
     # ----- reachable workspace: an annulus r_min <= |P| <= r_max about the base joint
     @property
     def reach(self) -> float:

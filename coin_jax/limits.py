@@ -482,61 +482,19 @@ def coin_solve_limited(table: _training.TrainingTable, targets,
 
 
 # ----------------------------------------------------------------------------- training
-def limits_are_mirror_symmetric(arm: PlanarArm) -> bool:
-    """lo = -hi for every joint: the mirror q -> -q (DESIGN.md fact 1) keeps the limits."""
-    limits = np.asarray(arm.joint_limits)
-    return bool(np.all(limits[:, 0] == -limits[:, 1]))
-
-
 def train_limited(arm: PlanarArm, n_samples: int = 200, n_seeds: int = 256, degree: int = 10,
                   seed: int = 0, progress: bool = False,
                   n_rays: int = 7) -> _training.TrainingTable:
     """`training.train` with the limited global search (`multistart_solve_limited`).
 
-    Differences: the mirror branch on the horizontal rays is only chosen by continuation
-    when the limits are mirror-symmetric (otherwise the mirror posture may violate them);
-    samples with no feasible minimum (targets the limits forbid) stay NaN, and a ray needs
-    only 3 of them. For asymmetric limits the online mirror candidates of `coin.warm_starts`
-    are still tried, projected into the limits, but they are not optima of the mirrored ray.
+    The mirror branch on the horizontal rays is only chosen by continuation when the limits
+    are mirror-symmetric (`PlanarArm.mirror_symmetric`); samples with no feasible minimum
+    (targets the limits forbid) stay NaN. For asymmetric limits the online mirror candidates
+    of `coin.warm_starts` are still tried, projected into the limits, but they are not
+    optima of the mirrored ray.
     """
-    if n_samples < 3:
-        raise ValueError(f"samples: need at least 3, got {n_samples}")
-    if not 0 <= degree <= 30:
-        raise ValueError(f"degree: expected 0..30, got {degree}")
-    if n_rays < 1:
-        raise ValueError(f"rays: need at least 1, got {n_rays}")
-    radii = _training.training_radii(arm, n_samples)
-    directions = _training.training_directions(n_rays)
-    targets = (radii[None, :, None] * np.stack([np.cos(directions), np.sin(directions)], -1)
-               [:, None, :]).reshape(-1, 2)
-    sol, _ = multistart_solve_limited(arm, targets, n_seeds=n_seeds, seed=seed,
-                                      progress=progress)
-    shape = (n_rays, n_samples)
-    found = (sol.status == Status.CONVERGED).reshape(shape)
-    q = np.where(found[..., None], sol.q.reshape(*shape, -1), np.nan)
-    lam = np.where(found[..., None], sol.lam.reshape(*shape, -1), np.nan)
-    mirror_ok = limits_are_mirror_symmetric(arm)
-    jumps = np.zeros(shape, bool)
-    rays = []
-    for d, angle in enumerate(directions):
-        ok = np.flatnonzero(found[d])
-        if len(ok) < 3:
-            raise RuntimeError(f"training: a minimum within the limits for only {len(ok)} of "
-                               f"{n_samples} samples on the {np.rad2deg(angle):.0f} deg ray; "
-                               "raise --seeds or widen the limits")
-        symmetric = mirror_ok and bool(np.isclose(np.sin(angle), 0.0, atol=1e-12))
-        q[d, ok], lam[d, ok] = _training._continue_branch(q[d, ok], lam[d, ok], symmetric)
-        sigma = np.concatenate([q[d, ok], lam[d, ok]], 1)
-        starts = _training._find_jumps(sigma)
-        jumps[d, ok[starts]] = True
-        bounds = [0, *starts, len(ok)]
-        rays.append(_training._fit_segments(
-            radii[ok], sigma, [np.arange(a, b) for a, b in zip(bounds[:-1], bounds[1:])], degree))
-        if d == 0:
-            paper = _training._fit_segments(radii[ok], sigma, [np.arange(len(ok))], degree)
-    k_max = max(len(f.center) for f in rays)
-    piecewise = _training.PolyFit(*(np.stack(a) for a in zip(
-        *(_training._pad_segments(f, k_max) for f in rays))))
-    eta = np.where(found, sol.eta.reshape(shape), np.nan)
-    return _training.TrainingTable(arm, directions, radii, q, lam, eta, jumps,
-                                   {"piecewise": piecewise, "paper": paper}, degree, n_seeds)
+    def search(arm, targets, **kwargs):
+        return multistart_solve_limited(arm, targets, **kwargs)[0]
+
+    return _training.train(arm, n_samples, n_seeds, degree, seed, progress, n_rays,
+                           global_search=search)

@@ -292,7 +292,10 @@ def train(arm: PlanarArm, n_samples: int = 200, n_seeds: int = 1024, degree: int
     """Globally solve targets along `n_rays` rays over [0, pi] and fit sigma(R) (eq 19).
 
     n_rays = 1 is the paper's single x-axis. `global_search` is the multistart used (same
-    signature as `multistart_solve`; e.g. `sharding.multistart_solve_sharded` with devices).
+    signature as `multistart_solve`; e.g. `sharding.multistart_solve_sharded` with devices,
+    or the limited search of `limits.train_limited`). With joint limits the mirror branch is
+    used only where the limits are mirror-symmetric, and samples the limits forbid may stay
+    empty.
     """
     if n_samples < 2:
         raise ValueError(f"samples: need at least 2, got {n_samples}")
@@ -314,14 +317,15 @@ def train(arm: PlanarArm, n_samples: int = 200, n_seeds: int = 1024, degree: int
     jumps = np.zeros(shape, bool)
     rays = []
     for d, angle in enumerate(directions):
-        # samples where multistart found no minimum (e.g. the singular, fully stretched arm)
-        # stay NaN and out of the fit; too many of them means too few seeds
+        # samples where multistart found no minimum (e.g. the singular, fully stretched arm,
+        # or a target the limits forbid) stay NaN and out of the fit; without limits, too many
+        # of them means too few seeds
         ok = np.flatnonzero(found[d])
-        if len(ok) < max(3, n_samples // 2):
+        if len(ok) < (3 if arm.has_limits else max(3, n_samples // 2)):
             raise RuntimeError(f"training: multistart found a minimum for only {len(ok)} of "
                                f"{n_samples} samples on the {np.rad2deg(angle):.0f} deg ray; "
-                               "raise --seeds")
-        symmetric = bool(np.isclose(np.sin(angle), 0.0, atol=1e-12))
+                               "raise --seeds" + (" or widen the limits" * arm.has_limits))
+        symmetric = arm.mirror_symmetric and bool(np.isclose(np.sin(angle), 0.0, atol=1e-12))
         q[d, ok], lam[d, ok] = _continue_branch(q[d, ok], lam[d, ok], symmetric)
         sigma = np.concatenate([q[d, ok], lam[d, ok]], 1)
         starts = _find_jumps(sigma)

@@ -41,7 +41,7 @@ def feasible_seeds(arm: PlanarArm, target, key, n_seeds: int):
     return jnp.concatenate([head, q_second[:, None], q_last[:, None]], -1)
 
 
-def _best_of(solutions: Solution) -> Solution:
+def best_of(solutions: Solution) -> Solution:
     """The lowest-eta converged minimum among the leading-axis candidates of one task."""
     ok = solutions.status == Status.CONVERGED
     i = jnp.argmin(jnp.where(ok, solutions.eta, jnp.inf))
@@ -52,7 +52,7 @@ def _best_of(solutions: Solution) -> Solution:
 
 def best_candidate(solutions: Solution) -> Solution:
     """Select per task over axis 1 of a (tasks, candidates, ...) batch of solutions."""
-    return jax.vmap(_best_of)(solutions)
+    return jax.vmap(best_of)(solutions)
 
 
 def multistart_solve(arm: PlanarArm, targets, n_seeds: int = 1024, seed: int = 0,

@@ -71,7 +71,7 @@ class Solution(NamedTuple):
     """Result of a solve; every field has the batch shape of the tasks in front."""
 
     q: jax.Array            # (..., n) absolute link angles, rad
-    lam: jax.Array          # (..., 2) Lagrange multipliers
+    lam: jax.Array          # (..., m) Lagrange multipliers (m = 2 planar, 3 spatial)
     eta: jax.Array          # (...,) tilting moment at q, kg m
     status: jax.Array       # (...,) int, a `Status`
     iterations: jax.Array   # (...,) Newton iterations taken

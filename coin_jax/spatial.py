@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kinematics import wrap_angle
-from .multistart import _best_of, best_candidate
+from .multistart import best_of, best_candidate
 from .newton import Solution, SolverOptions, Status
 from .training import PolyFit, _find_jumps, _fit_segments, evaluate_fit
 
@@ -385,7 +385,7 @@ def _multistart_one(chain, target, key, n_seeds, options, axis):
     lam0 = jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0, axis)
     sols = jax.vmap(newton_solve, (None, None, 0, 0, None, None))(chain, target, q0, lam0,
                                                                   options, axis)
-    return _best_of(sols)
+    return best_of(sols)
 
 
 @jax.jit(static_argnames=("n_seeds", "options"))

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kinematics import wrap_angle
-from .multistart import _best_of
+from .multistart import best_of
 from .newton import Solution, SolverOptions, Status
 from .spatial import SpatialTable, _coin_batch, _targets, lateral_axis, newton_solve, warm_starts
 from .training import _find_jumps
@@ -63,7 +63,7 @@ def _continuation(chain, fit, centre, points, options, axis):
     q0, lam0 = warm_starts(chain, fit, centre, points[0], axis)
     first = jax.vmap(newton_solve, (None, None, 0, 0, None, None))(chain, points[0], q0, lam0,
                                                                    options, axis)
-    first = _best_of(first)
+    first = best_of(first)
 
     def follow(prev, point):
         sol = newton_solve(chain, point, prev.q, prev.lam, options, axis)

@@ -108,8 +108,12 @@ def _median_call(fn, *args, repeats):
     return statistics.median(times)
 
 
-def run_bench(config: BenchConfig = FULL, progress: bool = True) -> dict:
-    """Every figure of issue 4 as a JSON-ready dict (see the module docstring)."""
+def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -> dict:
+    """Every figure of issue 4 as a JSON-ready dict (see the module docstring).
+
+    With `devices` (a list of JAX devices) the batched solves are sharded over them
+    (`sharding.coin_solve_sharded`); the single-task latency stays on one device.
+    """
     import jax
 
     from .arm import preset
@@ -155,7 +159,14 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True) -> dict:
         return float(ok.mean()) if ok.size else None
 
     log("coin_jax: batches " + ", ".join(map(str, config.batches)) + " ...")
-    sol = coin_solve(table, tasks)
+    if devices is None:
+        batch_solve = coin_solve
+    else:
+        import functools
+
+        from .sharding import coin_solve_sharded
+        batch_solve = functools.partial(coin_solve_sharded, devices=devices)
+    sol = batch_solve(table, tasks)
     it = np.asarray(sol.iterations)
     p4 = {"coin_us_per_task": {}, "coin_us_per_task_reason": {},
           "tasks": {"circle": len(circle), "random": len(rand),
@@ -166,7 +177,7 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True) -> dict:
             p4["coin_us_per_task"][str(size)] = None
             p4["coin_us_per_task_reason"][str(size)] = "not measured in --quick"
             continue
-        compile_s, run_s = time_call(lambda t: coin_solve(table, t), pool[:size],
+        compile_s, run_s = time_call(lambda t: batch_solve(table, t), pool[:size],
                                      repeats=config.repeats)
         p4["coin_us_per_task"][str(size)] = run_s / size * 1e6
         p4.setdefault("first_call_s", {})[str(size)] = compile_s
@@ -178,7 +189,8 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True) -> dict:
     p4["compile_batch"] = largest
     circle_pool = circle_targets(largest)
     p4["coin_us_per_task_circle"] = {str(largest): _median_call(
-        lambda t: coin_solve(table, t), circle_pool, repeats=config.repeats) / largest * 1e6}
+        lambda t: batch_solve(table, t), circle_pool, repeats=config.repeats) / largest * 1e6}
+    p4["devices"] = 1 if devices is None else len(devices)
 
     one = tasks[:1]
     jitted = jax.jit(lambda t: coin_solve(table, t))  # a control loop's jitted step
@@ -297,6 +309,8 @@ def add_bench_parser(subparsers) -> None:
     b.add_argument("--quick", action="store_true",
                    help="smaller batches and fewer peer tasks (a smoke test, ~1 min)")
     b.add_argument("--json", metavar="OUT.json", help="write every figure to this file")
+    b.add_argument("--devices", help="shard the batched solves over JAX devices: all, local, "
+                                     "a count, or ids like 0,2, (default: one device)")
     b.set_defaults(func=cmd_bench)
 
 
@@ -304,7 +318,11 @@ def cmd_bench(args) -> None:
     parent = Path(args.json).resolve().parent if args.json else None
     if parent is not None and not parent.is_dir():
         raise ValueError(f"{args.json}: directory {parent} does not exist")
-    result = run_bench(QUICK if args.quick else FULL)
+    devices = None
+    if args.devices is not None:
+        from .sharding import resolve_devices
+        devices = resolve_devices(args.devices)
+    result = run_bench(QUICK if args.quick else FULL, devices=devices)
     if args.json:
         from .files import atomic_write
         atomic_write(args.json, (json.dumps(result, indent=2) + "\n").encode())

@@ -43,8 +43,8 @@ def test_bench_writes_every_key_of_the_issue(tmp_path):
 def test_bench_subcommand_registers():
     parser = argparse.ArgumentParser()
     add_bench_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["bench", "--quick", "--json", "out.json"])
-    assert args.quick and args.json == "out.json" and callable(args.func)
+    args = parser.parse_args(["bench", "--quick", "--json", "out.json", "--devices", "all"])
+    assert args.quick and args.json == "out.json" and args.devices == "all" and callable(args.func)
 
 
 @pytest.mark.parametrize("peer", ["slsqp", "ipopt"])

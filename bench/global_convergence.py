@@ -58,7 +58,7 @@ def evaluate(name, count, reference_seeds, rng, sweep):
     paper, _ = timed(lambda: cj.coin_solve(table, targets, "paper"))
     plain, plain_s = timed(lambda: cj.coin_solve(table, targets))
     full, path = cj.solve_with_fallback(table, targets)
-    rescued = path == cj.Path.FALLBACK
+    rescued = path == cj.SolvePath.FALLBACK
     fallback_s = 0.0  # the second pass alone, timed on the targets it re-solves
     if rescued.any():
         _, fallback_s = timed(lambda: cj.multistart_solve(arm, targets[rescued], n_seeds=64))
@@ -72,7 +72,7 @@ def evaluate(name, count, reference_seeds, rng, sweep):
                 float(cj.reaches_reference(plain, reference, ETA_TOL)[mask].mean()),
             "default_with_fallback_global":
                 float(cj.reaches_reference(full, reference, ETA_TOL)[mask].mean()),
-            "fallback_fraction": float((path == cj.Path.FALLBACK)[mask].mean()),
+            "fallback_fraction": float((path == cj.SolvePath.FALLBACK)[mask].mean()),
             "reference_failed": int((np.asarray(reference.status) != cj.Status.CONVERGED)[mask].sum()),
         }
     it = np.asarray(plain.iterations)

@@ -15,7 +15,7 @@ from .audit import (FRONT_DOMAIN_DEG, Eq17, PointAudit, TaskAudit, WorkspaceAudi
                     eq17_decomposition, audit_maps, kkt_matrix,
                     lagrangian_hessian, null_space_basis, reduced_hessian,
                     workspace_audit, workspace_grid)
-from .coin import (METHODS, Path, candidate_starts, coin_solve, paper_warm_start,
+from .coin import (METHODS, SolvePath, candidate_starts, coin_solve, paper_warm_start,
                    solve_with_fallback, warm_starts)
 from .implicit import coin_solve_differentiable, implicit_solution, solve_differentiable
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
@@ -48,7 +48,7 @@ __all__ = [
     "coin_solve_differentiable", "implicit_solution", "solve_differentiable", "FLOAT32_TOL",
     "float32_options", "options_for_dtype", "coin_solve_sharded", "multistart_solve_sharded",
     "resolve_devices",
-    "Base", "Case", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "Path", "PlanarArm", "PointAudit",
+    "Base", "Case", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "SolvePath", "PlanarArm", "PointAudit",
     "PolyFit", "STATUS_LABELS", "Scenario", "Solution", "SolverOptions", "SpatialChain",
     "SpatialTable", "Status", "Summary", "TaskAudit", "TippingAxis", "TrainingTable",
     "Trajectory", "WorkspaceAudit", "absolute_to_relative", "arm_from_dict", "audit_maps",

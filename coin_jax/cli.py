@@ -83,7 +83,7 @@ def cmd_solve(args) -> None:
     from tqdm import tqdm
 
     from .arm import resolve_arm
-    from .coin import Path as SolvePath
+    from .coin import SolvePath
     from .coin import as_numpy, coin_solve, solve_with_fallback
     from .files import atomic_open
     from .io import iter_tasks, output_header, write_rows

@@ -125,7 +125,7 @@ def candidate_starts(table: TrainingTable, targets, n_candidates: int = DEFAULT_
                        n_candidates, extra_targets, extra_q)
 
 
-class Path(enum.IntEnum):
+class SolvePath(enum.IntEnum):
     """Which pass produced a task's answer in `solve_with_fallback`."""
 
     WARM_START = 0  # the batched COIN solve
@@ -138,14 +138,14 @@ def solve_with_fallback(table: TrainingTable, targets, options: SolverOptions = 
     """COIN, then a small multistart on the compacted batch of the targets it failed.
 
     Targets that are unreachable or not finite are not retried. Returns the merged
-    `Solution` (NumPy arrays) and the `Path` of every task. `solver` replaces `coin_solve`
+    `Solution` (NumPy arrays) and the `SolvePath` of every task. `solver` replaces `coin_solve`
     for the first pass (same signature; e.g. `sharding.coin_solve_sharded` with devices).
     """
     targets = np.asarray(targets, dtype=float)
     sol = as_numpy((solver or coin_solve)(table, targets, "coin", options, n_candidates))
     retry = np.flatnonzero((sol.status != Status.CONVERGED) & (sol.status != Status.UNREACHABLE)
                            & np.all(np.isfinite(targets), axis=1))
-    path = np.full(len(targets), Path.WARM_START, dtype=np.int8)
+    path = np.full(len(targets), SolvePath.WARM_START, dtype=np.int8)
     if retry.size:
         second = multistart_solve(table.arm, targets[retry], n_seeds=fallback_seeds, seed=seed,
                                   progress=progress)
@@ -153,7 +153,7 @@ def solve_with_fallback(table: TrainingTable, targets, options: SolverOptions = 
         keep = second.status == Status.CONVERGED
         for merged, found in zip(sol, second):
             merged[won] = found[keep]
-        path[won] = Path.FALLBACK
+        path[won] = SolvePath.FALLBACK
     return sol, path
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 
 from coin_jax import Status, TrainingTable, coin_solve, multistart_solve, reaches_reference, train
-from coin_jax.coin import Path, solve_with_fallback
+from coin_jax.coin import SolvePath, solve_with_fallback
 
 ETA_TOL = 1e-6
 
@@ -36,7 +36,7 @@ def test_fallback_then_table_update_removes_the_need_for_it(planar4, tmp_path):
     weak = train(planar4, n_samples=40, n_seeds=128, n_rays=1)
     targets = workspace_grid(planar4, 4, 12)
     first, path = solve_with_fallback(weak, targets, n_candidates=1, fallback_seeds=256)
-    rescued = np.flatnonzero(path == Path.FALLBACK)
+    rescued = np.flatnonzero(path == SolvePath.FALLBACK)
     assert rescued.size > 0
     assert np.all(first.status[rescued] == Status.CONVERGED)
 
@@ -44,7 +44,7 @@ def test_fallback_then_table_update_removes_the_need_for_it(planar4, tmp_path):
     updated.save(tmp_path / "t.npz")
     reloaded = TrainingTable.load(tmp_path / "t.npz", planar4)
     again, path = solve_with_fallback(reloaded, targets[rescued], n_candidates=1)
-    assert np.all(path == Path.WARM_START)
+    assert np.all(path == SolvePath.WARM_START)
     assert np.all(again.status == Status.CONVERGED)
     np.testing.assert_allclose(again.eta, first.eta[rescued], atol=ETA_TOL)
 
@@ -53,4 +53,4 @@ def test_fallback_skips_unreachable_and_nonfinite(planar4_table):
     targets = np.array([[9.0, 0.0], [np.inf, 1.0], [1.0, 0.4]])
     sol, path = solve_with_fallback(planar4_table, targets)
     assert sol.status.tolist() == [Status.UNREACHABLE, Status.NONFINITE, Status.CONVERGED]
-    assert path.tolist() == [Path.WARM_START] * 3
+    assert path.tolist() == [SolvePath.WARM_START] * 3

@@ -14,7 +14,6 @@ import datetime
 import json
 import os
 import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -94,18 +93,6 @@ def _train(arm, samples, seeds, progress):
     """The issue's training figure is along the paper's single axis."""
     from .training import train
     return train(arm, samples, seeds, progress=progress, n_rays=1)
-
-
-def _median_call(fn, *args, repeats):
-    """Median wall time of fn(*args) after one warm-up call (blocks on the result)."""
-    import jax
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -> dict:
@@ -188,15 +175,15 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -
         p4["coin_us_per_task"][str(largest)] * largest * 1e-6
     p4["compile_batch"] = largest
     circle_pool = circle_targets(largest)
-    p4["coin_us_per_task_circle"] = {str(largest): _median_call(
-        lambda t: batch_solve(table, t), circle_pool, repeats=config.repeats) / largest * 1e6}
+    p4["coin_us_per_task_circle"] = {str(largest): time_call(
+        lambda t: batch_solve(table, t), circle_pool, repeats=config.repeats)[1] / largest * 1e6}
     p4["devices"] = 1 if devices is None else len(devices)
 
     one = tasks[:1]
     jitted = jax.jit(lambda t: coin_solve(table, t))  # a control loop's jitted step
-    p4["single_task_us"] = _median_call(jitted, one, repeats=config.single_repeats) * 1e6
-    p4["single_task_api_us"] = _median_call(lambda t: coin_solve(table, t), one,
-                                            repeats=config.single_repeats) * 1e6
+    p4["single_task_us"] = time_call(jitted, one, repeats=config.single_repeats)[1] * 1e6
+    p4["single_task_api_us"] = time_call(lambda t: coin_solve(table, t), one,
+                                         repeats=config.single_repeats)[1] * 1e6
     p4["iterations"] = {"median": float(np.median(it)), "max": int(it.max())}
     p4["global_rate"] = grade(sol)
     p4["global_rate_by_set"] = {k: grade(sol, s) for k, s in sets.items()}

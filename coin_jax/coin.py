@@ -24,8 +24,8 @@ import numpy as np
 
 from .arm import PlanarArm
 from .kinematics import wrap_angle
-from .multistart import best_candidate, multistart_solve
-from .newton import SolverOptions, Solution, Status, newton_solve_batch
+from .multistart import multistart_solve, solve_candidates
+from .newton import SolverOptions, Solution, Status
 from .problem import multiplier_estimate
 from .training import PolyFit, TrainingTable, evaluate_fit
 
@@ -72,24 +72,16 @@ def paper_warm_start(arm: PlanarArm, fit: PolyFit, targets):
     return (sigma[:, None, :n] + beta[:, None, None]), sigma[:, None, n:]
 
 
-def _solve_candidates(arm, targets, q0, lam0, options):
-    """Newton from every candidate (T, C) as one flat batch, then the best per target."""
-    t, c, n = q0.shape
-    flat = newton_solve_batch(arm, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
-                              lam0.reshape(t * c, 2), options)
-    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
-
-
 @jax.jit(static_argnames=("n_candidates", "options"))
 def _coin_batch(arm, fit, directions, targets, extra_targets, extra_q, n_candidates, options):
     q0, lam0 = warm_starts(arm, fit, directions, targets, n_candidates, extra_targets, extra_q)
-    return _solve_candidates(arm, targets, q0, lam0, options)
+    return solve_candidates(arm, targets, q0, lam0, options)
 
 
 @jax.jit(static_argnames=("options",))
 def _paper_batch(arm, fit, targets, options):
     q0, lam0 = paper_warm_start(arm, fit, targets)
-    return _solve_candidates(arm, targets, q0, lam0, options)
+    return solve_candidates(arm, targets, q0, lam0, options)
 
 
 def coin_solve(table: TrainingTable, targets, method: str = "coin",

@@ -20,8 +20,9 @@ import jax
 import jax.numpy as jnp
 
 from .arm import PlanarArm
-from .coin import DEFAULT_CANDIDATES, _solve_candidates, candidate_starts
+from .coin import DEFAULT_CANDIDATES, candidate_starts
 from .moment import tilting_moment
+from .multistart import solve_candidates
 from .newton import Solution, SolverOptions, newton_solve
 from .problem import constraint, lagrangian
 from .training import TrainingTable
@@ -83,5 +84,5 @@ def coin_solve_differentiable(table: TrainingTable, targets, arm: PlanarArm | No
     arm = table.arm if arm is None else arm
     stop = jax.lax.stop_gradient
     q0, lam0 = candidate_starts(table, stop(targets), n_candidates)
-    best = _solve_candidates(stop(arm), stop(targets), q0, lam0, options)
+    best = solve_candidates(stop(arm), stop(targets), q0, lam0, options)
     return jax.vmap(implicit_solution, (None, 0, 0))(arm, targets, best)

@@ -83,14 +83,16 @@ def multistart_solve(arm: PlanarArm, targets, n_seeds: int = 1024, seed: int = 0
 @jax.jit(static_argnames=("n_seeds", "options"))
 def _multistart_chunk(arm, targets, key, n_seeds, options):
     """Every seed of every target as one flat Newton batch, then the best per target."""
-    t = targets.shape[0]
     q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(arm, targets, key, n_seeds)
-    lam0 = multiplier_estimate(arm, q0)
-    flat = newton_solve_batch(arm, jnp.repeat(targets, n_seeds, 0),
-                              q0.reshape(t * n_seeds, arm.n), lam0.reshape(t * n_seeds, 2),
-                              options)
-    return best_candidate(jax.tree_util.tree_map(
-        lambda x: x.reshape(t, n_seeds, *x.shape[1:]), flat))
+    return solve_candidates(arm, targets, q0, multiplier_estimate(arm, q0), options)
+
+
+def solve_candidates(arm: PlanarArm, targets, q0, lam0, options: SolverOptions) -> Solution:
+    """Newton from every start (T, C, n) as one flat batch, then the best per target."""
+    t, c, n = q0.shape
+    flat = newton_solve_batch(arm, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
+                              lam0.reshape(t * c, 2), options)
+    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
 
 
 def reaches_reference(solution: Solution, reference: Solution, tol: float = 1e-6):

@@ -16,7 +16,6 @@ import os
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -302,9 +301,9 @@ def add_bench_parser(subparsers) -> None:
 
 
 def cmd_bench(args) -> None:
-    parent = Path(args.json).resolve().parent if args.json else None
-    if parent is not None and not parent.is_dir():
-        raise ValueError(f"{args.json}: directory {parent} does not exist")
+    from .cli_types import check_output_file
+    if args.json:
+        check_output_file(args.json)
     devices = None
     if args.devices is not None:
         from .sharding import resolve_devices

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from .adaptive_cli import add_adaptive_parser
 from .audit_cli import add_audit_parser
 from .bench import add_bench_parser
-from .cli_types import positive_int
+from .cli_types import check_output_file, positive_int
 from .spatial_cli import add_spatial_parser
 
 
@@ -64,7 +63,7 @@ def cmd_presets(args) -> None:
 def cmd_train(args) -> None:
     from .arm import resolve_arm
     arm = resolve_arm(args.arm)
-    _check_writable(args.out)
+    check_output_file(args.out)
     table = _train(arm, args.samples, args.seeds, args.degree, _devices(args.devices),
                    _limited(arm, args))
     table.save(args.out)
@@ -90,7 +89,7 @@ def cmd_solve(args) -> None:
     from .multistart import multistart_solve
     from .newton import STATUS_LABELS
     arm = resolve_arm(args.arm)
-    _check_writable(args.out)
+    check_output_file(args.out)
     if args.update_table and (args.method != "coin" or not args.table):
         raise ValueError("--update-table: needs --table and --method coin")
     devices = _devices(args.devices)
@@ -156,12 +155,6 @@ def cmd_demo(args) -> None:
     from .arm import resolve_arm
     from .demo import run_demo
     run_demo(resolve_arm(args.arm), args.out, quick=args.quick)
-
-
-def _check_writable(path: str) -> None:
-    parent = Path(path).resolve().parent
-    if not parent.is_dir():
-        raise ValueError(f"{path}: directory {parent} does not exist")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,6 +1,7 @@
-"""Argument types shared by the `coin-jax` subcommands."""
+"""Argument types and checks shared by the `coin-jax` subcommands."""
 
 import argparse
+from pathlib import Path
 
 
 def positive_int(text: str) -> int:
@@ -11,3 +12,10 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def check_output_file(path: str) -> None:
+    """An output file's directory must exist (checked before any long computation)."""
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise ValueError(f"{path}: directory {parent} does not exist")

@@ -22,7 +22,9 @@ import numpy as np
 from .kinematics import wrap_angle
 from .multistart import best_of
 from .newton import Solution, SolverOptions, Status
-from .spatial import SpatialTable, _coin_batch, _targets, lateral_axis, newton_solve, warm_starts
+from .spatial import SpatialTable, lateral_axis, newton_solve, warm_starts
+from .spatial.coin import _coin_batch
+from .spatial.newton import _targets
 from .training import _find_jumps
 
 MODES = ("coin", "continuation")

@@ -1,0 +1,153 @@
+"""Spatial kinematics, tilting moment and Lagrangian (eq 1-3, 7 with m = 3).
+
+The Hessian is in closed form (`lagrangian_derivatives`); autodiff of `lagrangian` is its
+test reference.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .chain import SpatialChain
+
+
+class TippingAxis(NamedTuple):
+    """The line about which the base tips: a point and a unit direction (base frame)."""
+
+    point: jax.Array      # (3,) m
+    direction: jax.Array  # (3,)
+
+
+def lateral_axis() -> TippingAxis:
+    """The default: the lateral z-axis through the base origin (the planar case)."""
+    return TippingAxis(jnp.zeros(3), jnp.array([0.0, 0.0, 1.0]))
+
+
+def axis_rotation(axis, angle):
+    """Rodrigues: rotation by `angle` about the unit vector `axis`, (3, 3)."""
+    k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
+
+
+def joint_frames(chain: SpatialChain, q):
+    """Moved frame of every joint in the base frame (eq 2): rotations (n, 3, 3), origins (n, 3).
+    One posture q (n,); vmap for batches."""
+    rot, pos = jnp.eye(3), jnp.zeros(3)
+    rots, poss = [], []
+    for i in range(chain.n):  # n is static: an unrolled chain product
+        pos = pos + rot @ chain.origin_xyz[i]
+        rot = rot @ chain.origin_rot[i] @ axis_rotation(chain.axes[i], q[i])
+        rots.append(rot)
+        poss.append(pos)
+    return jnp.stack(rots), jnp.stack(poss)
+
+
+def forward_kinematics(chain: SpatialChain, q):
+    """Tip position P(q), (3,)."""
+    rots, poss = joint_frames(chain, q)
+    return poss[-1] + rots[-1] @ chain.tip_xyz
+
+
+def tip_transform(chain: SpatialChain, q):
+    """Homogeneous 4x4 pose of the tip frame (the last joint's orientation)."""
+    rots, poss = joint_frames(chain, q)
+    top = jnp.concatenate([rots[-1], (poss[-1] + rots[-1] @ chain.tip_xyz)[:, None]], 1)
+    return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]])], 0)
+
+
+def com_positions(chain: SpatialChain, q):
+    """COM of every link in the base frame, (n, 3)."""
+    rots, poss = joint_frames(chain, q)
+    return poss + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
+
+
+def joint_axes_world(chain: SpatialChain, q):
+    """Every joint's axis in the base frame, (n, 3)."""
+    rots, _ = joint_frames(chain, q)
+    return jnp.einsum("nij,nj->ni", rots, chain.axes)
+
+
+def moment_vector(chain: SpatialChain, q, point=None):
+    """Eq 1 as a 3-vector: sum_i (r_i - point) x (-M_i y), the weights' moment (kg m)."""
+    point = jnp.zeros(3) if point is None else point
+    r = jnp.concatenate([chain.base_com[None], com_positions(chain, q)]) - point
+    m = jnp.concatenate([chain.base_mass[None], chain.link_masses])
+    weight = -m[:, None] * jnp.array([0.0, 1.0, 0.0])
+    return jnp.sum(jnp.cross(r, weight), 0)
+
+
+def tilting_moment(chain: SpatialChain, q, axis: TippingAxis | None = None):
+    """Scalar eta: minus the weights' moment about the tipping axis, so that for the lateral
+    axis eta = sum_i M_i x_Gi, the planar eta of eq 1 and eq 6 (forward lean is positive)."""
+    axis = lateral_axis() if axis is None else axis
+    return -jnp.dot(axis.direction, moment_vector(chain, q, axis.point))
+
+
+def constraint(chain: SpatialChain, q, target):
+    """h(q) = P_d - FK(q), (3,) (eq 3)."""
+    return target - forward_kinematics(chain, q)
+
+
+def lagrangian(chain: SpatialChain, q, lam, target, axis: TippingAxis | None = None):
+    """L = eta - lam^T h (eq 7)."""
+    return tilting_moment(chain, q, axis) - jnp.dot(lam, constraint(chain, q, target))
+
+
+def lagrangian_derivatives(chain: SpatialChain, q, lam, target, axis: TippingAxis | None = None):
+    """grad_q L (n,), Hessian (n, n), h (3,) and J = dFK/dq (3, n) in closed form.
+
+    L = sum_k c_k . r_k + const is linear in points fixed to the links: the COMs with
+    c_k = M_k (y x u) (eta, u the tipping axis) and the tip with c = lam (eq 7). With a_i,
+    o_i joint i's world axis and origin, dr/dq_i = a_i x (r - o_i) for every point beyond
+    joint i, and for i <= j, with F_j = sum_{k>=j} c_k and S_j = sum_{k>=j} r_k c_k^T:
+        dL/dq_j = a_j . (m_j - o_j x F_j),  m_j = sum_{k>=j} r_k x c_k
+        H_ij = a_i . (S_j a_j - o_j (a_j . F_j)) - (a_i . a_j)(tr S_j - o_j . F_j).
+    `lagrangian` is the autodiff reference (tests)."""
+    axis = lateral_axis() if axis is None else axis
+    rots, origins = joint_frames(chain, q)
+    a = jnp.einsum("nij,nj->ni", rots, chain.axes)
+    coms = origins + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
+    tip = origins[-1] + rots[-1] @ chain.tip_xyz
+    w = jnp.cross(jnp.array([0.0, 1.0, 0.0]), axis.direction)
+    c = chain.link_masses[:, None] * w
+    s_link = jnp.einsum("ni,nj->nij", coms, c).at[-1].add(jnp.outer(tip, lam))
+    f_link = c.at[-1].add(lam)
+    s_j = jnp.cumsum(s_link[::-1], 0)[::-1]
+    f_j = jnp.cumsum(f_link[::-1], 0)[::-1]
+    m_j = jnp.stack([s_j[:, 1, 2] - s_j[:, 2, 1], s_j[:, 2, 0] - s_j[:, 0, 2],
+                     s_j[:, 0, 1] - s_j[:, 1, 0]], -1)
+    grad = jnp.sum(a * (m_j - jnp.cross(origins, f_j)), -1)
+    b = jnp.einsum("nij,nj->ni", s_j, a) - origins * jnp.sum(a * f_j, -1)[:, None]
+    t = jnp.trace(s_j, axis1=1, axis2=2) - jnp.sum(origins * f_j, -1)
+    u = a @ b.T - (a @ a.T) * t[None, :]
+    hess = jnp.triu(u) + jnp.triu(u, 1).T
+    jac = jnp.cross(a, tip - origins).T
+    return grad, hess, target - tip, jac
+
+
+def moment_scale(chain: SpatialChain):
+    """Total mass times reach (kg m): the gradient scale of the KKT residual."""
+    reach = jnp.sum(jnp.linalg.norm(chain.origin_xyz[1:], axis=-1)) + jnp.linalg.norm(chain.tip_xyz)
+    return (jnp.sum(chain.link_masses) + chain.base_mass) * reach, reach
+
+
+def multiplier_estimate(chain: SpatialChain, q, axis: TippingAxis | None = None):
+    """Least-squares lam at q: argmin |grad eta + J^T lam| (J = dFK/dq)."""
+    g, _, _, jac = lagrangian_derivatives(chain, q, jnp.zeros(3), jnp.zeros(3), axis)
+    return -jnp.linalg.solve(jac @ jac.T + 1e-14 * jnp.eye(3), jac @ g)
+
+
+def target_reachable(chain: SpatialChain, target):
+    """False where |P - joint 1| exceeds the reach bound: decidably unreachable."""
+    _, reach = moment_scale(chain)
+    return jnp.linalg.norm(target - chain.origin_xyz[0]) <= reach * (1 + 1e-12)
+
+
+def reduced_hessian_min_eig(chain: SpatialChain, q, lam, target, axis=None):
+    """Smallest eigenvalue of Z^T H Z, Z spanning the null space of dh/dq (second-order test)."""
+    _, hess, _, jac = lagrangian_derivatives(chain, q, lam, target, axis)
+    z = jnp.linalg.svd(jac, full_matrices=True)[2][3:].T  # (n, n - 3)
+    return jnp.linalg.eigvalsh(z.T @ hess @ z)[0]

@@ -1,5 +1,7 @@
 """Spatial chains, the dense KKT Newton, spatial COIN and tracking (issue 6)."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -92,7 +94,23 @@ def test_tipping_axis_choice(arm11):
                                atol=1e-12)
 
 
-def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11):
+def test_external_loads_by_hand(arm11):
+    """eq 1's external terms about the lateral axis: a payload m at the tip adds m x_tip, an
+    external moment k about +z lowers eta by k (eta = -z . moment)."""
+    q = np.random.default_rng(5).uniform(-1, 1, arm11.n)
+    payload, k = 2.5, 0.7
+    loaded = dataclasses.replace(arm11, tip_force=jnp.array([0.0, -payload, 0.0]),
+                                 external_moment=jnp.array([0.0, 0.0, k]))
+    x_tip = float(sp.forward_kinematics(arm11, q)[0])
+    np.testing.assert_allclose(sp.tilting_moment(loaded, q),
+                               sp.tilting_moment(arm11, q) + payload * x_tip - k, atol=1e-12)
+
+
+@pytest.mark.parametrize("loaded", [False, True], ids=["weights", "tip force and moment"])
+def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11, loaded):
+    if loaded:
+        arm11 = dataclasses.replace(arm11, tip_force=jnp.array([0.3, -1.5, 0.8]),
+                                    external_moment=jnp.array([0.2, -0.1, 0.4]))
     rng = np.random.default_rng(3)
     q, lam, target = rng.uniform(-2, 2, arm11.n), rng.normal(size=3), np.array([0.8, 0.5, 0.2])
     axis = sp.TippingAxis(jnp.array([0.1, 0.0, 0.2]), jnp.array([0.6, 0.0, 0.8]))

@@ -36,6 +36,10 @@ class SpatialChain:
     tip_xyz: jax.Array        # (3,) tip point in the last joint's frame, m
     base_mass: jax.Array      # () fixed mass of the base link, kg (a constant moment)
     base_com: jax.Array       # (3,) its COM in the base frame, m
+    # eq 1's external terms, base frame, normalised by g like eta (a 2 kg payload held at the
+    # tip is tip_force = (0, -2, 0)); arrays, so a control loop changes them without recompiling
+    tip_force: jax.Array        # (3,) external force at the tip, kg
+    external_moment: jax.Array  # (3,) external moment about the base origin, kg m
     name: str = "chain"
     joint_names: tuple = ()
 
@@ -56,6 +60,7 @@ class SpatialChain:
     @classmethod
     def create(cls, origin_xyz, axes, link_masses, link_coms, tip_xyz, origin_rot=None,
                link_inertias=None, joint_limits=None, base_mass=0.0, base_com=(0.0, 0.0, 0.0),
+               tip_force=(0.0, 0.0, 0.0), external_moment=(0.0, 0.0, 0.0),
                name: str = "chain", joint_names=None) -> "SpatialChain":
         """Validate (before any tracing) and build; errors name the joint or link."""
         axes = _array("axes", axes, (None, 3))
@@ -103,14 +108,16 @@ class SpatialChain:
             raise ValueError(f"name: must be a non-empty string, got {name!r}")
         return cls(*(jnp.asarray(a) for a in (origin_xyz, rot, axes, masses, coms, inertia,
                                               limits, _array("tip_xyz", tip_xyz, (3,)),
-                                              base_mass, _array("base_com", base_com, (3,)))),
+                                              base_mass, _array("base_com", base_com, (3,)),
+                                              _array("tip_force", tip_force, (3,)),
+                                              _array("external_moment", external_moment, (3,)))),
                    name=name, joint_names=names)
 
 
 jax.tree_util.register_dataclass(
     SpatialChain, data_fields=["origin_xyz", "origin_rot", "axes", "link_masses", "link_coms",
                                "link_inertias", "joint_limits", "tip_xyz", "base_mass",
-                               "base_com"],
+                               "base_com", "tip_force", "external_moment"],
     meta_fields=["name", "joint_names"])
 
 

@@ -71,16 +71,20 @@ def joint_axes_world(chain: SpatialChain, q):
 
 
 def moment_vector(chain: SpatialChain, q, point=None):
-    """Eq 1 as a 3-vector: sum_i (r_i - point) x (-M_i y), the weights' moment (kg m)."""
+    """Eq 1 as a 3-vector about `point` (kg m): the weights sum_i (r_i - point) x (-M_i y),
+    the external tip force (r_tip - point) x F_tip and the external moment."""
     point = jnp.zeros(3) if point is None else point
-    r = jnp.concatenate([chain.base_com[None], com_positions(chain, q)]) - point
+    rots, poss = joint_frames(chain, q)
+    coms = poss + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
+    tip = poss[-1] + rots[-1] @ chain.tip_xyz
+    r = jnp.concatenate([chain.base_com[None], coms, tip[None]]) - point
     m = jnp.concatenate([chain.base_mass[None], chain.link_masses])
-    weight = -m[:, None] * jnp.array([0.0, 1.0, 0.0])
-    return jnp.sum(jnp.cross(r, weight), 0)
+    forces = jnp.concatenate([-m[:, None] * jnp.array([0.0, 1.0, 0.0]), chain.tip_force[None]])
+    return jnp.sum(jnp.cross(r, forces), 0) + chain.external_moment
 
 
 def tilting_moment(chain: SpatialChain, q, axis: TippingAxis | None = None):
-    """Scalar eta: minus the weights' moment about the tipping axis, so that for the lateral
+    """Scalar eta: minus the moment of eq 1 about the tipping axis, so that for the lateral
     axis eta = sum_i M_i x_Gi, the planar eta of eq 1 and eq 6 (forward lean is positive)."""
     axis = lateral_axis() if axis is None else axis
     return -jnp.dot(axis.direction, moment_vector(chain, q, axis.point))
@@ -100,7 +104,8 @@ def lagrangian_derivatives(chain: SpatialChain, q, lam, target, axis: TippingAxi
     """grad_q L (n,), Hessian (n, n), h (3,) and J = dFK/dq (3, n) in closed form.
 
     L = sum_k c_k . r_k + const is linear in points fixed to the links: the COMs with
-    c_k = M_k (y x u) (eta, u the tipping axis) and the tip with c = lam (eq 7). With a_i,
+    c_k = M_k (y x u) (eta, u the tipping axis) and the tip with c = lam + u x F_tip (eq 7
+    and the tip force's moment -u . (r x F) = r . (u x F)). With a_i,
     o_i joint i's world axis and origin, dr/dq_i = a_i x (r - o_i) for every point beyond
     joint i, and for i <= j, with F_j = sum_{k>=j} c_k and S_j = sum_{k>=j} r_k c_k^T:
         dL/dq_j = a_j . (m_j - o_j x F_j),  m_j = sum_{k>=j} r_k x c_k
@@ -113,8 +118,9 @@ def lagrangian_derivatives(chain: SpatialChain, q, lam, target, axis: TippingAxi
     tip = origins[-1] + rots[-1] @ chain.tip_xyz
     w = jnp.cross(jnp.array([0.0, 1.0, 0.0]), axis.direction)
     c = chain.link_masses[:, None] * w
-    s_link = jnp.einsum("ni,nj->nij", coms, c).at[-1].add(jnp.outer(tip, lam))
-    f_link = c.at[-1].add(lam)
+    c_tip = lam + jnp.cross(axis.direction, chain.tip_force)
+    s_link = jnp.einsum("ni,nj->nij", coms, c).at[-1].add(jnp.outer(tip, c_tip))
+    f_link = c.at[-1].add(c_tip)
     s_j = jnp.cumsum(s_link[::-1], 0)[::-1]
     f_j = jnp.cumsum(f_link[::-1], 0)[::-1]
     m_j = jnp.stack([s_j[:, 1, 2] - s_j[:, 2, 1], s_j[:, 2, 0] - s_j[:, 0, 2],

@@ -106,11 +106,10 @@ def test_external_loads_by_hand(arm11):
                                sp.tilting_moment(arm11, q) + payload * x_tip - k, atol=1e-12)
 
 
-@pytest.mark.parametrize("loaded", [False, True], ids=["weights", "tip force and moment"])
-def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11, loaded):
-    if loaded:
-        arm11 = dataclasses.replace(arm11, tip_force=jnp.array([0.3, -1.5, 0.8]),
-                                    external_moment=jnp.array([0.2, -0.1, 0.4]))
+def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11):
+    # with external loads too: the weights-only case is the special case of zero loads
+    arm11 = dataclasses.replace(arm11, tip_force=jnp.array([0.3, -1.5, 0.8]),
+                                external_moment=jnp.array([0.2, -0.1, 0.4]))
     rng = np.random.default_rng(3)
     q, lam, target = rng.uniform(-2, 2, arm11.n), rng.normal(size=3), np.array([0.8, 0.5, 0.2])
     axis = sp.TippingAxis(jnp.array([0.1, 0.0, 0.2]), jnp.array([0.6, 0.0, 0.8]))

@@ -17,7 +17,8 @@ from .audit import (FRONT_DOMAIN_DEG, Eq17, PointAudit, TaskAudit, WorkspaceAudi
                     workspace_audit, workspace_grid)
 from .coin import (METHODS, SolvePath, candidate_starts, coin_solve, paper_warm_start,
                    solve_with_fallback, warm_starts)
-from .implicit import coin_solve_differentiable, implicit_solution, solve_differentiable
+from .implicit import (coin_solve_differentiable, implicit_solution, solve_differentiable,
+                       solve_limited_differentiable)
 from .kinematics import (absolute_to_relative, com_positions, forward_kinematics, jacobian,
                          joint_positions, relative_to_absolute, wrap_angle)
 from .limits import (LimitOptions, coin_solve_limited, multistart_solve_limited,
@@ -45,7 +46,8 @@ __version__ = "0.1.0"
 __all__ = [
     "LimitOptions", "coin_solve_limited", "multistart_solve_limited", "newton_solve_limited",
     "train_limited",
-    "coin_solve_differentiable", "implicit_solution", "solve_differentiable", "FLOAT32_TOL",
+    "coin_solve_differentiable", "implicit_solution", "solve_differentiable",
+    "solve_limited_differentiable", "FLOAT32_TOL",
     "float32_options", "options_for_dtype", "coin_solve_sharded", "multistart_solve_sharded",
     "resolve_devices",
     "Base", "Case", "Eq17", "FRONT_DOMAIN_DEG", "METHODS", "SolvePath", "PlanarArm", "PointAudit",

@@ -9,9 +9,27 @@ Newton iterations are never differentiated, forward mode (jacfwd, jvp) and rever
 eta* = eta(q*(theta); arm) is then differentiated by plain autodiff, so its direct dependence
 on the arm is included.
 
+Joint limits (`coin_jax.limits`): at a limited optimum grad_q L = G^T nu != 0 (nu >= 0 the
+multipliers of c = G q - b >= 0), so the rule above does not apply. With the active set A held
+fixed, the optimum is a root of the augmented KKT system (eq 7 with the active limits as
+equalities)
+    [grad_q L - G^T nu; h; c_A; nu_I] = 0      (I: the inactive and unset bounds),
+and `limited_kkt_root` differentiates that one by the same IFT: the active joint angles
+(D q)_A move only with their bounds, and q otherwise along the tangent space of h and of the
+active limits. The envelope theorem still holds, d eta*/d theta = d(L - nu^T c)/d theta, so
+d eta*/d target = -lam*, and d eta*/d bound_j is the bound's multiplier (+nu_j for a lower,
+-nu_j for an upper bound); derivatives in `arm.joint_limits` come out too.
+
 The derivatives are those of the local minimum the solver returned: valid where
 status == CONVERGED, and one-sided at radii where the global optimum changes family
-(DESIGN.md fact 2), where eta* is continuous but not differentiable.
+(DESIGN.md fact 2), where eta* is continuous but not differentiable. With limits they also
+hold the active set fixed, so they need strict complementarity (nu_A > 0). The active set
+changes only through a weakly active limit (on its bound with nu_j = 0): there q* has a kink
+(the derivatives are those of the side whose active set the solver reported; `limits` calls a
+limit active when nu_j / moment_scale > c_j, so a nearly weakly active limit may fall on either
+side), while eta* stays continuously differentiable (its nu_j = 0 term vanishes). More active
+limits than n - 2, or rows of [J; G_A] otherwise dependent, make the augmented matrix singular
+(NaN derivatives).
 """
 
 from __future__ import annotations
@@ -21,6 +39,7 @@ import jax.numpy as jnp
 
 from .arm import PlanarArm
 from .coin import DEFAULT_CANDIDATES, candidate_starts
+from .limits import LimitOptions, _bounds, newton_solve_limited
 from .moment import tilting_moment
 from .multistart import solve_candidates
 from .newton import Solution, SolverOptions, newton_solve
@@ -34,6 +53,21 @@ def kkt_function(q, lam, target, arm: PlanarArm):
                             constraint(arm, q, target)])
 
 
+def limited_kkt_function(q, lam, nu, target, arm: PlanarArm, active):
+    """[dL/dq - G^T nu; h; c_A; nu_I], shape (3n + 2,): the KKT system of the limited problem
+    with the active set `active` (2n,) fixed (the bound order of `limits._bounds`)."""
+    g_mat, b, mask = _bounds(arm)
+    stationarity = jax.grad(lagrangian, 1)(arm, q, lam, target) - g_mat.T @ nu
+    return jnp.concatenate([stationarity, constraint(arm, q, target),
+                            jnp.where(active & mask, g_mat @ q - b, nu)])
+
+
+def _implicit_tangent(fun, x, params, d_params):
+    """IFT: the tangent dx = -F_x^-1 F_theta dtheta of the root x(theta) of fun(x, *theta)."""
+    _, f_theta = jax.jvp(lambda *p: fun(x, *p), params, d_params)
+    return -jnp.linalg.solve(jax.jacobian(fun)(x, *params), f_theta)
+
+
 @jax.custom_jvp
 def kkt_root(q, lam, target, arm: PlanarArm):
     """(q, lam), a KKT point for (target, arm) found by any solver, as a function of
@@ -45,23 +79,48 @@ def kkt_root(q, lam, target, arm: PlanarArm):
 @kkt_root.defjvp
 def _kkt_root_jvp(primals, tangents):
     q, lam, target, arm = primals
-    _, _, d_target, d_arm = tangents
     n = q.shape[-1]
-    f_q, f_lam = jax.jacobian(kkt_function, (0, 1))(q, lam, target, arm)
-    _, f_theta = jax.jvp(lambda t, a: kkt_function(q, lam, t, a), (target, arm),
-                         (d_target, d_arm))
-    dz = -jnp.linalg.solve(jnp.concatenate([f_q, f_lam], 1), f_theta)
+    dz = _implicit_tangent(lambda z, t, a: kkt_function(z[:n], z[n:], t, a),
+                           jnp.concatenate([q, lam]), (target, arm), tangents[2:])
     return (q, lam), (dz[:n], dz[n:])
 
 
-def implicit_solution(arm: PlanarArm, target, solution: Solution) -> Solution:
+@jax.custom_jvp
+def limited_kkt_root(q, lam, target, arm: PlanarArm, active):
+    """`kkt_root` for a KKT point of the limited problem whose active limits are `active`
+    (n, 2) [lower, upper] per joint, as `newton_solve_limited` reports them."""
+    return q, lam
+
+
+@limited_kkt_root.defjvp
+def _limited_kkt_root_jvp(primals, tangents):
+    q, lam, target, arm, active = primals
+    n = q.shape[-1]
+    rows = active.T.reshape(-1)  # (n, 2) -> (2n,) in the order of _bounds: lower, then upper
+
+    def fun(x, t, a):
+        return limited_kkt_function(x[:n], x[n:n + 2], x[n + 2:], t, a, rows)
+
+    # F is linear in nu with the constant matrix -G^T, so F_x and F_theta do not depend on
+    # nu: evaluate them at nu = 0 instead of recovering nu* from the stationarity rows
+    x = jnp.concatenate([q, lam, jnp.zeros(2 * n, q.dtype)])
+    dx = _implicit_tangent(fun, x, (target, arm), tangents[2:4])
+    return (q, lam), (dx[:n], dx[n:n + 2])
+
+
+def implicit_solution(arm: PlanarArm, target, solution: Solution, active=None) -> Solution:
     """`solution` (one task) with q, lam and eta differentiable in `target` and `arm`.
 
     Use it on a solution from any solver (coin_solve, multistart_solve, newton_solve) that
-    was computed for these values of (target, arm); vmap it for batches.
+    was computed for these values of (target, arm); vmap it for batches. For a solution
+    within joint limits (newton_solve_limited, coin_solve_limited, multistart_solve_limited)
+    pass their `active` (n, 2): the active limits then join the KKT system (module
+    docstring), and `arm.joint_limits` is differentiable too.
     """
-    q, lam = kkt_root(jax.lax.stop_gradient(solution.q), jax.lax.stop_gradient(solution.lam),
-                      target, arm)
+    stop = jax.lax.stop_gradient
+    q, lam = stop(solution.q), stop(solution.lam)
+    q, lam = kkt_root(q, lam, target, arm) if active is None else \
+        limited_kkt_root(q, lam, target, arm, jnp.asarray(active, bool))
     return solution._replace(q=q, lam=lam, eta=tilting_moment(arm, q))
 
 
@@ -72,6 +131,15 @@ def solve_differentiable(arm: PlanarArm, target, q0, lam0,
     return implicit_solution(arm, target, newton_solve(stop(arm), stop(target), q0, lam0, options))
 
 
+def solve_limited_differentiable(arm: PlanarArm, target, q0, lam0,
+                                 options: LimitOptions = LimitOptions()):
+    """`newton_solve_limited`, (Solution, active), whose q, lam and eta are differentiable
+    in `target` and `arm` (joint limits included), with the active set held fixed."""
+    stop = jax.lax.stop_gradient
+    sol, active = newton_solve_limited(stop(arm), stop(target), q0, lam0, options)
+    return implicit_solution(arm, target, sol, active), active
+
+
 def coin_solve_differentiable(table: TrainingTable, targets, arm: PlanarArm | None = None,
                               options: SolverOptions = SolverOptions(),
                               n_candidates: int = DEFAULT_CANDIDATES) -> Solution:
@@ -79,7 +147,9 @@ def coin_solve_differentiable(table: TrainingTable, targets, arm: PlanarArm | No
 
     The warm starts come from `table`; with an arm near (not equal to) the table's, Newton
     still converges from them, to the local minimum of the new arm nearest the start, which
-    is what design optimisation by small steps needs. Jittable.
+    is what design optimisation by small steps needs. Jittable. Like `coin_solve` it ignores
+    joint limits; within limits, differentiate `coin_solve_limited`'s answer:
+    `vmap(implicit_solution, (None, 0, 0, 0))(arm, targets, solution, active)`.
     """
     arm = table.arm if arm is None else arm
     stop = jax.lax.stop_gradient

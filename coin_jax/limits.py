@@ -124,7 +124,7 @@ def _null_projector(m, rows):
     _, sv, vt = jnp.linalg.svd(m, full_matrices=True)
     n = m.shape[1]
     sv = jnp.concatenate([sv, jnp.zeros(max(0, n - sv.shape[0]), sv.dtype)])[:n]
-    ranked = sv > 1e-10 * jnp.maximum(sv[0], 1e-300)
+    ranked = sv > 1e-10 * jnp.maximum(sv[0], jnp.finfo(sv.dtype).tiny)
     return jnp.eye(n, dtype=m.dtype) - (vt.T * ranked) @ vt
 
 
@@ -255,7 +255,8 @@ def _step(arm, target, carry, options: LimitOptions, g_mat, b, mask):
     gdq = g_mat @ dq
     dz = jnp.where(mask, mu / slack - z - sigma * gdq, 0.0)
     tau = jnp.maximum(0.99, 1.0 - mu_rel)
-    alpha = jnp.minimum(options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-300), 1.0)
+    alpha = jnp.minimum(options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)),
+                                                       jnp.finfo(dq.dtype).tiny), 1.0)
     alpha = jnp.minimum(alpha, _fraction_to_boundary(
         jnp.where(mask, slack, 1.0), jnp.where(mask, gdq, 0.0), tau))
     alpha_z = _fraction_to_boundary(jnp.where(mask, z, 1.0), dz, tau)

@@ -150,7 +150,8 @@ def _step(arm, target, state: _State, options: SolverOptions) -> _State:
     inv_det = 1.0 / jnp.where(singular, 1.0, det)
     dlam0, dlam1 = (syy * rx - sxy * ry) * inv_det, (sxx * ry - sxy * rx) * inv_det
     dq = -(grad + jx * dlam0 + jy * dlam1) * inv_d
-    scale = jnp.minimum(1.0, options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-300))
+    scale = jnp.minimum(1.0, options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)),
+                                                             jnp.finfo(dq.dtype).tiny))
     scale = jnp.where(singular, 0.0, scale)  # keep the last iterate on a singular step
     # Cayley retraction: rotate (c, s) by 2 atan(t) with t = dq/2, i.e. by dq + O(dq^3): a
     # rational unit-norm rotation, so Newton stays quadratic and the loop needs no sin/cos

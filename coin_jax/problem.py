@@ -66,7 +66,8 @@ def multiplier_estimate(arm: PlanarArm, q):
     sxx, sxy, syy = jnp.sum(jx * jx, -1), jnp.sum(jx * jy, -1), jnp.sum(jy * jy, -1)
     rx, ry = -jnp.sum(jx * grad_eta, -1), -jnp.sum(jy * grad_eta, -1)
     det = sxx * syy - sxy ** 2
-    det = jnp.where(jnp.abs(det) > 1e-300, det, 1e-300)
+    tiny = jnp.finfo(det.dtype).tiny  # smallest normal number (1e-300 is 0 in float32)
+    det = jnp.where(jnp.abs(det) > tiny, det, tiny)
     return jnp.stack([(syy * rx - sxy * ry) / det, (sxx * ry - sxy * rx) / det], -1)
 
 

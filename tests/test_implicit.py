@@ -1,5 +1,5 @@
 """Implicit-function derivatives of the optimum against central finite differences of
-re-solved optima."""
+re-solved optima, without and with active joint limits."""
 
 import dataclasses
 
@@ -8,9 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from coin_jax import Status, coin_solve, lagrangian, multistart_solve, newton_solve
+from coin_jax import (Status, absolute_to_relative, coin_solve, lagrangian, multistart_solve,
+                      newton_solve)
 from coin_jax.newton import SolverOptions
-from coin_jax.implicit import coin_solve_differentiable, implicit_solution, solve_differentiable
+from coin_jax.implicit import (coin_solve_differentiable, implicit_solution, solve_differentiable,
+                               solve_limited_differentiable)
+from coin_jax.limits import LimitOptions, newton_solve_limited
 
 FD_STEP = 1e-5     # central-difference step (m, kg)
 FD_RTOL = 1e-6     # agreement of the derivatives with the finite differences, relative ...
@@ -107,3 +110,93 @@ def test_coin_solve_differentiable_matches_coin_solve_and_jits(planar4_table):
     np.testing.assert_allclose(sol.eta, plain.eta, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sol.q, plain.q, rtol=0, atol=1e-12)
     _close(grad, -sol.lam)  # per target, d eta*/d P = -lam* (envelope theorem)
+
+
+# ----------------------------------------------------------------------------- joint limits
+LIMITED = LimitOptions(tol=1e-13)  # tight limited optima for the finite differences
+LIMIT_OFFSET = (0.2, 1.0)  # rad: joint 2's limits, above its unconstrained optimal angle
+WRONG_BY = 1e-2  # the unaugmented IFT misses the finite differences by more than this
+
+_limited_solve = jax.jit(newton_solve_limited, static_argnames="options")
+
+
+def _resolve_limited(arm, target, sol):
+    out, _ = _limited_solve(arm, jnp.asarray(target), sol.q, sol.lam, LIMITED)
+    assert out.status == Status.CONVERGED
+    return out
+
+
+@pytest.fixture(scope="module")
+def limited(planar4, optima):
+    """(arm, target, optimum, active): planar4 with joint 2 limited to theta_2* + LIMIT_OFFSET,
+    which the unconstrained optimum theta* for TARGETS[0] violates; the limited optimum sits
+    on the lower limit of joint 2, the only active one."""
+    sol = _task(optima, 0)
+    limits = np.array([[-np.inf, np.inf]] * planar4.n)
+    limits[1] = absolute_to_relative(sol.q)[1] + np.array(LIMIT_OFFSET)
+    arm = dataclasses.replace(planar4, joint_limits=jnp.asarray(limits))
+    out, active = _limited_solve(arm, jnp.asarray(TARGETS[0]), sol.q, sol.lam, LIMITED)
+    assert out.status == Status.CONVERGED
+    expected = np.zeros((planar4.n, 2), bool)
+    expected[1, 0] = True  # joint 2's lower limit, and only it
+    np.testing.assert_array_equal(active, expected)
+    return arm, TARGETS[0], out, active
+
+
+@jax.jit
+def _limited_target_derivatives(arm, target, sol, active):
+    """d q*/d target and d eta*/d target, forward mode, with the active limits (`active`)
+    and without them (`active=None`: the unaugmented formula)."""
+    def q_eta(t, act):
+        out = implicit_solution(arm, t, sol, act)
+        return out.q, out.eta
+    return jax.jacfwd(q_eta)(target, active), jax.jacfwd(q_eta)(target, None)
+
+
+def test_limited_target_derivatives_match_finite_differences(limited):
+    arm, target, sol, active = limited
+    (jac_q, jac_eta), (old_q, old_eta) = _limited_target_derivatives(arm, jnp.asarray(target),
+                                                                     sol, active)
+    for k in range(2):
+        e = np.eye(2)[k] * FD_STEP
+        plus, minus = _resolve_limited(arm, target + e, sol), _resolve_limited(arm, target - e, sol)
+        fd_q, fd_eta = (plus.q - minus.q) / (2 * FD_STEP), (plus.eta - minus.eta) / (2 * FD_STEP)
+        _close(jac_q[:, k], fd_q)
+        _close(jac_eta[k], fd_eta)
+        # the active joint stays on its limit
+        _close(absolute_to_relative(jac_q[:, k])[1], 0.0)
+        assert np.max(np.abs(old_q[:, k] - fd_q)) > WRONG_BY
+        assert abs(old_eta[k] - fd_eta) > WRONG_BY
+    # reverse mode through solve_limited_differentiable = forward mode; envelope theorem
+    grad_eta = jax.jit(jax.grad(lambda t: solve_limited_differentiable(
+        arm, t, sol.q, sol.lam, LIMITED)[0].eta))(jnp.asarray(target))
+    _close(grad_eta, jac_eta)
+    _close(grad_eta, -sol.lam)
+
+
+@jax.jit
+def _limited_arm_gradient(arm, target, sol, active):
+    return jax.grad(lambda a: implicit_solution(a, target, sol, active).eta)(arm)
+
+
+@pytest.mark.parametrize("field", ["link_masses", "link_lengths", "joint_limits"])
+def test_limited_arm_derivatives_match_finite_differences(limited, field):
+    arm, target, sol, active = limited
+    grads = getattr(_limited_arm_gradient(arm, target, sol, active), field)
+    old = getattr(_limited_arm_gradient(arm, target, sol, None), field)
+    base = getattr(arm, field)
+    entries = [(1, 0)] if field == "joint_limits" else [(j,) for j in range(arm.n)]  # finite
+    fds = []
+    for idx in entries:
+        plus = dataclasses.replace(arm, **{field: base.at[idx].add(FD_STEP)})
+        minus = dataclasses.replace(arm, **{field: base.at[idx].add(-FD_STEP)})
+        fds.append((_resolve_limited(plus, target, sol).eta
+                    - _resolve_limited(minus, target, sol).eta) / (2 * FD_STEP))
+    rows = tuple(np.array(entries).T)
+    _close(grads[rows], fds)
+    assert np.max(np.abs(old[rows] - np.array(fds))) > WRONG_BY
+    if field == "joint_limits":
+        assert grads[1, 0] > 0  # d eta*/d lo_2 = its multiplier nu > 0 (strictly active)
+    else:  # envelope theorem: nu^T c does not depend on masses or lengths
+        _close(grads, getattr(jax.grad(lagrangian)(arm, sol.q, sol.lam, jnp.asarray(target)),
+                              field))

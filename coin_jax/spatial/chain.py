@@ -131,3 +131,11 @@ def _array(field, value, shape):
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{field}: values must be finite")
     return arr
+
+
+def without_limits(chain: SpatialChain) -> SpatialChain:
+    """The same chain with every joint unbounded: the solvers then ignore the joint limits
+    (issue 8), e.g. to measure what the limits cost."""
+    unbounded = jnp.array([-jnp.inf, jnp.inf], chain.joint_limits.dtype)
+    return dataclasses.replace(chain, joint_limits=jnp.broadcast_to(unbounded,
+                                                                    chain.joint_limits.shape))

@@ -1,11 +1,38 @@
-"""Issue 5 evidence for the spatial 11-joint preset: spatial COIN against a multistart.
+"""Issue 5 evidence for spatial COIN: global convergence over the whole workspace.
 
-Random targets in the front hemisphere (x > 0) of the COIN centre, 0.8-2.2 m from it.
+Targets: directions uniform on the sphere around the COIN centre, radii uniform in volume
+within a reachable band, 32 %..93 % of the reach bound from the pitch joint (inside the
+training band of 30 %..95 %, away from the singular stretched and folded arms). A target
+counts when the reference (a `--seeds` multistart) finds a strict minimum there; the rate is
+the share of those where a method reaches the reference eta (`reaches_reference`, 1e-6 kg m).
+Methods: the default (rays over the sphere, nearest rays, direct and over the top) and the
+paper's one x-axis ray (Fig 7's warm start, from the same table's ray 0), each without and
+with the multistart fallback. The reference's own quality is checked on a subsample against a
+`--check-seeds` multistart.
 
-    python bench/spatial_global.py [--targets 400] [--seeds 32]
+    python bench/spatial_global.py [--preset spatial11|turntable4|panda] [--targets 2000]
+        [--seeds 32] [--json OUT]
+
+Progress goes to stderr, the results to stdout (and to --json OUT).
+
+Measured 2026-12-13 on the shared 2-core CPU (float64, default options; costs are noisy), 2,000
+targets, a 40-radius x 128-seed table on 22 rays (`sphere_directions(5, 8)`, 18 usable on
+turntable4, whose lateral and polar rays have no strict minimum):
+  spatial11: default 100.00 % without the fallback (none needed), median 8 / max 30 Newton
+      iterations, 2.8 ms/task; paper (x-axis ray, direct + over the top) 97.35 %, 97.65 % with
+      the fallback (0.3 % needed it; 2.35 % converged to a worse local minimum, which the
+      fallback cannot see), 0.9 ms/task, fallback 13 % of the time. The 32-seed reference
+      reached the 128-seed optimum on 200/200 checked targets. Training 132 s.
+  turntable4: default 100 %, median 4 iterations, 0.9 ms/task; paper 99.2 % / 99.9 % with
+      the fallback (0.7 % needed it). Reference: 200/200.
+  panda (joint limits; 1,554 targets where the reference found a minimum): default 81.8 % of
+      the 32-seed reference, but it beat that reference on 172 targets, and the reference
+      itself reached the 128-seed optimum on only 85.5 % of 200 (the default: 79.5 %): the
+      reference is too weak there to grade a method; paper 13.9 % / 27.5 % with the fallback.
 """
 
 import argparse
+import json
 import sys
 import time
 
@@ -15,34 +42,132 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-import coin_jax as cj  # noqa: E402
-from coin_jax import spatial  # noqa: E402
+from coin_jax import spatial, urdf  # noqa: E402
+from coin_jax.coin import SolvePath, as_numpy  # noqa: E402
+from coin_jax.multistart import reaches_reference  # noqa: E402
+from coin_jax.newton import Solution, Status  # noqa: E402
+from coin_jax.timing import time_call  # noqa: E402
+
+ETA_TOL = 1e-6  # kg m, as reaches_reference
+BAND = (0.32, 0.93)  # target radii, fractions of the reach bound from the pitch joint
+
+
+def log(*args):
+    print(*args, file=sys.stderr, flush=True)
+
+
+def load_chain(name: str):
+    if name == "panda":
+        return urdf.load_urdf(urdf.example_robot_urdf("panda", "panda.urdf"), tip="panda_hand_tcp")
+    return spatial.spatial_presets()[name]
+
+
+def random_targets(centre, reach: float, n: int, seed: int):
+    """Uniform directions on the sphere, radii uniform in volume over BAND * reach."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    lo, hi = BAND[0] * reach, BAND[1] * reach
+    return centre + np.cbrt(rng.uniform(lo ** 3, hi ** 3, n))[:, None] * d
+
+
+def subset(sol: Solution, index) -> Solution:
+    return Solution(*(np.asarray(x)[index] for x in sol))
+
+
+def evaluate(table, targets, ref, graded, method, fallback_seeds, repeats):
+    """Rates, iterations and costs of one method over the graded (reference-found) targets.
+    Costs are medians of `repeats` warm calls; the fallback's is that of its multistart on
+    the targets it retries, per task of the whole batch."""
+    n = len(targets)
+    compile_s, coin_s = time_call(
+        lambda: spatial.spatial_coin_solve(table, targets, method=method), repeats=repeats)
+    first = as_numpy(spatial.spatial_coin_solve(table, targets, method=method))
+    retried = np.flatnonzero((first.status != Status.CONVERGED)
+                             & (first.status != Status.UNREACHABLE))
+    fallback_s = time_call(lambda: spatial.multistart_solve(
+        table.chain, targets[retried], n_seeds=fallback_seeds), repeats=repeats)[1] \
+        if retried.size else 0.0
+    merged, path = spatial.spatial_solve_with_fallback(table, targets, method=method,
+                                                       fallback_seeds=fallback_seeds)
+    first, ref_g = subset(first, graded), subset(ref, graded)
+    merged, path = subset(merged, graded), path[graded]
+    ok_first = reaches_reference(first, ref_g, ETA_TOL)
+    ok_merged = reaches_reference(merged, ref_g, ETA_TOL)
+    converged = first.status == Status.CONVERGED
+    it = first.iterations[converged]
+    return {"method": method,
+            "rate_without_fallback": float(ok_first.mean()),
+            "rate_with_fallback": float(ok_merged.mean()),
+            "converged_without_fallback": float(converged.mean()),
+            "worse_local_minimum": float(np.mean(converged & ~ok_first)),
+            "needs_fallback": float(np.mean(path == SolvePath.FALLBACK)),
+            "retried": int(retried.size),
+            "better_than_reference": int(np.sum(first.eta[converged]
+                                                < ref_g.eta[converged] - ETA_TOL)),
+            "iterations_median": float(np.median(it)) if it.size else None,
+            "iterations_max": int(it.max()) if it.size else None,
+            "compile_s": compile_s,
+            "coin_us_per_task": coin_s / n * 1e6,
+            "fallback_us_per_task": fallback_s / n * 1e6,
+            "fallback_share_of_time": fallback_s / (coin_s + fallback_s)}
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--targets", type=int, default=400)
-    p.add_argument("--seeds", type=int, default=32, help="training and reference seeds")
+    p.add_argument("--preset", default="spatial11", help="spatial11, turntable4 or panda")
+    p.add_argument("--targets", type=int, default=2000)
+    p.add_argument("--seeds", type=int, default=32, help="reference multistart seeds")
+    p.add_argument("--check-targets", type=int, default=200)
+    p.add_argument("--check-seeds", type=int, default=128)
+    p.add_argument("--train-samples", type=int, default=40)
+    p.add_argument("--train-seeds", type=int, default=128)
+    p.add_argument("--fallback-seeds", type=int, default=spatial.coin.DEFAULT_FALLBACK_SEEDS)
+    p.add_argument("--repeats", type=int, default=3, help="timed warm calls (median)")
+    p.add_argument("--json", metavar="OUT")
     args = p.parse_args()
-    chain = spatial.spatial_presets()["spatial11"]
-    print("training ...", file=sys.stderr)
-    table = spatial.spatial_train(chain, n_samples=32, n_seeds=args.seeds)
-    rng = np.random.default_rng(0)
-    d = rng.normal(size=(args.targets, 3))
-    d[:, 0] = np.abs(d[:, 0])
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    targets = table.centre + rng.uniform(0.8, 2.2, args.targets)[:, None] * d
+    chain = load_chain(args.preset)
+    log(f"{chain.name}: training {args.train_samples} radii x {args.train_seeds} seeds ...")
     start = time.perf_counter()
-    sol = jax.block_until_ready(spatial.spatial_coin_solve(table, targets))
-    coin_s = time.perf_counter() - start
-    print("reference ...", file=sys.stderr)
+    table = spatial.spatial_train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds,
+                                  progress=True)
+    train_s = time.perf_counter() - start
+    reach = float(spatial.coin.default_radii(chain, 2)[-1] / 0.95)
+    targets = random_targets(table.centre, reach, args.targets, seed=1)
+    log(f"reference: {args.targets} targets x {args.seeds} seeds ...")
+    start = time.perf_counter()
     ref = spatial.multistart_solve(chain, targets, n_seeds=args.seeds)
-    ok = cj.reaches_reference(sol, ref)
-    status = np.asarray(sol.status)
-    print(f"spatial11: {args.targets} targets, COIN reached the {args.seeds}-seed multistart optimum "
-          f"on {ok.mean():.2%}; converged {np.mean(status == cj.Status.CONVERGED):.2%}; "
-          f"reference converged {np.mean(np.asarray(ref.status) == cj.Status.CONVERGED):.2%}; "
-          f"first call (compile included) {coin_s:.1f} s")
+    ref_s = time.perf_counter() - start
+    graded = np.flatnonzero(np.asarray(ref.status) == Status.CONVERGED)
+    log(f"reference check: {args.check_targets} targets x {args.check_seeds} seeds ...")
+    check = graded[:args.check_targets]
+    strong = spatial.multistart_solve(chain, targets[check], n_seeds=args.check_seeds, seed=1)
+    found = np.asarray(strong.status) == Status.CONVERGED
+    log("COIN ...")
+    methods = [evaluate(table, targets, ref, graded, m, args.fallback_seeds, args.repeats)
+               for m in spatial.METHODS]
+    default = as_numpy(spatial.spatial_coin_solve(table, targets[check]))
+    result = {
+        "preset": chain.name, "joints": chain.n, "targets": args.targets,
+        "graded_targets": int(len(graded)),
+        "target_radii_m": [BAND[0] * reach, BAND[1] * reach],
+        "rays": int(len(table.directions)), "train_samples": int(len(table.radii)),
+        "train_seeds": args.train_seeds, "train_s": train_s,
+        "reference_seeds": args.seeds, "reference_s_per_task": ref_s / args.targets,
+        "reference_check": {
+            "targets": int(len(check)), "seeds": args.check_seeds,
+            "strong_found": float(found.mean()),
+            "reference_reaches_strong": float(np.mean(reaches_reference(
+                subset(ref, check), strong, ETA_TOL)[found])),
+            "default_reaches_strong": float(np.mean(reaches_reference(
+                default, strong, ETA_TOL)[found]))},
+        "fallback_seeds": args.fallback_seeds,
+        "methods": methods,
+    }
+    print(json.dumps(result, indent=1))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,8 @@
 """Vectorised trajectory tracking with spatial COIN (paper Fig 5, Fig 7).
 
 Two modes, each one jitted call per trajectory:
-  coin: every waypoint is an independent task, warm-started by the yaw + pitch rotation of
-      the training posture (`spatial.warm_starts`); all waypoints are solved in one vmapped
-      batch.
+  coin: every waypoint is an independent task of `spatial_coin_solve` (the nearest training
+      rays' postures turned by yaw + pitch onto it), all in one vmapped batch.
   continuation: the first waypoint by COIN, then a `lax.scan` warm-starts every waypoint from
       the previous solution (a local tracker: it follows one branch even where the global
       optimum switches to another).
@@ -22,8 +21,7 @@ import numpy as np
 from .kinematics import wrap_angle
 from .multistart import best_of
 from .newton import Solution, SolverOptions, Status
-from .spatial import SpatialTable, lateral_axis, newton_solve, warm_starts
-from .spatial.coin import _coin_batch
+from .spatial import SpatialTable, lateral_axis, newton_solve, spatial_coin_solve, warm_starts
 from .spatial.newton import _targets
 from .training import _find_jumps
 
@@ -82,10 +80,10 @@ def track(table: SpatialTable, points, mode: str = "coin",
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
     points = _targets(points)
     axis = lateral_axis() if axis is None else axis
-    centre = jnp.asarray(table.centre)
-    run = _coin_batch if mode == "coin" else _continuation
-    sol = Solution(*(np.asarray(x) for x in run(table.chain, table.fit, centre, points, options,
-                                                axis)))
+    # coin mode is spatial_coin_solve itself: one compilation serves both
+    sol = spatial_coin_solve(table, points, options, axis) if mode == "coin" else _continuation(
+        table.chain, table.fit, jnp.asarray(table.centre), points, options, axis)
+    sol = Solution(*(np.asarray(x) for x in sol))
     q = np.cumsum(np.concatenate([sol.q[:1], np.asarray(wrap_angle(np.diff(sol.q, axis=0)))]), 0)
     jumps = np.zeros(len(points), bool)
     jumps[_find_jumps(q)] = True

@@ -9,7 +9,8 @@ from .adaptive_cli import add_adaptive_parser
 from .audit_cli import add_audit_parser
 from .bench import add_bench_parser
 from .cli_types import check_output_file, positive_int
-from .spatial_cli import add_spatial_parser
+from .spatial_cli import (SPATIAL_TRAINING, add_arm_options, add_spatial_parser, arm_kind,
+                          resolve_chain, spatial_table, train_spatial)
 
 
 def _table_for(arm, table_path, samples, seeds, degree, devices=None, limited=False):
@@ -60,8 +61,24 @@ def cmd_presets(args) -> None:
         print(f"{name} spatial {chains[name].n} {text}")
 
 
+TRAINING_DEFAULTS = {"planar": {"samples": 200, "seeds": 1024}, "spatial": SPATIAL_TRAINING}
+
+
+def _for_kind(args, kind: str) -> str:
+    """Fill --samples / --seeds left unset with the defaults of the arm's kind, and reject
+    the options that kind does not have."""
+    if kind == "spatial" and args.devices is not None:
+        raise ValueError("--devices: not supported for spatial arms yet")
+    for key, value in TRAINING_DEFAULTS[kind].items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    return kind
+
+
 def cmd_train(args) -> None:
     from .arm import resolve_arm
+    if _for_kind(args, arm_kind(args.arm, args.tip, args.base)) == "spatial":
+        return train_spatial(args)
     arm = resolve_arm(args.arm)
     check_output_file(args.out)
     table = _train(arm, args.samples, args.seeds, args.degree, _devices(args.devices),
@@ -74,24 +91,45 @@ def cmd_train(args) -> None:
           f"{report['paper']['max_residual_q_rad']:.2e} rad -> {args.out}")
 
 
+def _solve_kind(args) -> str:
+    """'planar' or 'spatial': the kind of --table's file, which --arm must share, else
+    --arm's."""
+    from .spatial.table_file import table_kind
+    arm = args.arm and arm_kind(args.arm, args.tip, args.base)
+    if not args.table:
+        if not arm:
+            raise ValueError("--arm or --table is required")
+        return arm
+    kind = table_kind(args.table)
+    if arm and arm != kind:
+        raise ValueError(f"{args.table}: a {kind} table, but --arm {args.arm!r} is a {arm} arm")
+    if not arm and kind == "planar":
+        raise ValueError(f"--arm: required with the planar table {args.table}")
+    return kind
+
+
 def cmd_solve(args) -> None:
-    import functools
-    import itertools
-
-    import numpy as np
-    from tqdm import tqdm
-
-    from .arm import resolve_arm
-    from .coin import SolvePath
-    from .coin import as_numpy, coin_solve, solve_with_fallback
-    from .files import atomic_open
-    from .io import iter_tasks, output_header, write_rows
-    from .multistart import multistart_solve
-    from .newton import STATUS_LABELS
-    arm = resolve_arm(args.arm)
-    check_output_file(args.out)
+    """TASKS.csv -> OUT.csv for a planar or spatial arm; see `_solve_planar`, `_solve_spatial`."""
     if args.update_table and (args.method != "coin" or not args.table):
         raise ValueError("--update-table: needs --table and --method coin")
+    if _for_kind(args, _solve_kind(args)) == "spatial":
+        _solve_spatial(args)
+    else:
+        _solve_planar(args)
+
+
+def _solve_planar(args) -> None:
+    import functools
+
+    import numpy as np
+
+    from .arm import resolve_arm
+    from .coin import as_numpy, coin_solve, solve_with_fallback
+    from .io import iter_tasks
+    from .multistart import multistart_solve
+    from .training import TrainingTable
+    arm = resolve_arm(args.arm)
+    check_output_file(args.out)
     devices = _devices(args.devices)
     limited = _limited(arm, args)
     if limited and args.method == "paper":
@@ -110,45 +148,84 @@ def cmd_solve(args) -> None:
         batch_solve = functools.partial(coin_solve_sharded, devices=devices)
         global_search = functools.partial(multistart_solve_sharded, devices=devices)
 
-    batch = len(first)  # a short file is one batch; otherwise every chunk is padded to it
-
-    def solve(targets):
-        """One chunk, padded to the batch size so every chunk reuses one compilation."""
-        size = len(targets)
-        padded = np.concatenate([targets, np.repeat(targets[:1], batch - size, 0)])
-        path = np.zeros(batch, np.int8)
+    def solve_batch(targets):
+        path = np.zeros(len(targets), np.int8)
         if limited:
             from .limits import coin_solve_limited, multistart_solve_limited
-            sol, _ = multistart_solve_limited(arm, padded, n_seeds=args.seeds) \
-                if args.method == "multistart" else coin_solve_limited(table, padded)
+            sol, _ = multistart_solve_limited(arm, targets, n_seeds=args.seeds) \
+                if args.method == "multistart" else coin_solve_limited(table, targets)
         elif args.method == "multistart":
-            sol = global_search(arm, padded, n_seeds=args.seeds)
+            sol = global_search(arm, targets, n_seeds=args.seeds)
         elif args.method == "paper":
-            sol = as_numpy(batch_solve(table, padded, "paper"))
+            sol = as_numpy(batch_solve(table, targets, "paper"))
         else:
-            sol, path = solve_with_fallback(table, padded, solver=batch_solve)
-        return type(sol)(*(a[:size] for a in sol)), path[:size]
+            sol, path = solve_with_fallback(table, targets, solver=batch_solve)
+        return sol, path
 
-    counts = np.zeros(len(STATUS_LABELS), int)
+    _stream_solutions(args, "planar", arm.n, first, chunks, solve_batch, table,
+                      TrainingTable.save, fallback=args.method == "coin" and not limited)
+
+
+def _solve_spatial(args) -> None:
+    import numpy as np
+
+    from .coin import as_numpy
+    from .io import iter_tasks
+    from .spatial import (multistart_solve, save_spatial_table, spatial_coin_solve,
+                          spatial_solve_with_fallback)
+    if args.ignore_limits and not args.arm:
+        raise ValueError("--ignore-limits: needs --arm (a --table is used as it was trained)")
+    chain = resolve_chain(args.arm, args.tip, args.base, args.ignore_limits) \
+        if args.arm else None
+    check_output_file(args.out)
+    chunks = iter_tasks(args.tasks, args.chunk, "spatial")
+    first = next(chunks)  # the header and first rows are checked before any training
+    table = None if args.method == "multistart" and chain is not None else \
+        spatial_table(args.table, chain, args.samples, args.seeds, args.degree)
+    chain = chain or table.chain
+
+    def solve_batch(targets):
+        path = np.zeros(len(targets), np.int8)
+        if args.method == "multistart":
+            sol = multistart_solve(chain, targets, n_seeds=args.seeds)
+        elif args.method == "paper":
+            sol = as_numpy(spatial_coin_solve(table, targets, method="paper"))
+        else:
+            sol, path = spatial_solve_with_fallback(table, targets)
+        return sol, path
+
+    _stream_solutions(args, "spatial", chain.n, first, chunks, solve_batch, table,
+                      save_spatial_table, fallback=args.method == "coin")
+
+
+def _stream_solutions(args, kind, n, first, chunks, solve_batch, table, save_table,
+                      fallback: bool) -> None:
+    """Solve every chunk (`solve_batch`: padded targets -> Solution and `coin.SolvePath` per
+    target) into OUT.csv; with --update-table, add the targets the fallback solved to the
+    table (`save_table(table, path)`, atomic); print the summary line."""
+    import itertools
+
+    import numpy as np
+
+    from .coin import SolvePath
+    from .io import padded_batches, status_summary, write_solutions
+    solve_padded = padded_batches(solve_batch, len(first))  # a short file is one batch
     rescued = []
-    with atomic_open(args.out, "w", newline="") as f, \
-            tqdm(desc="solve", unit=" targets", file=sys.stderr, leave=False) as bar:
-        f.write(",".join(output_header(arm.n)) + "\n")
-        for targets in itertools.chain([first], chunks):
-            sol, path = solve(targets)
-            write_rows(f, targets, sol)
-            counts += np.bincount(sol.status, minlength=len(STATUS_LABELS))
-            hit = path == SolvePath.FALLBACK
-            rescued.append((targets[hit], sol.q[hit], sol.lam[hit]))
-            bar.update(len(targets))
+
+    def solve(targets):
+        sol, path = solve_padded(targets)
+        hit = path == SolvePath.FALLBACK
+        rescued.append((targets[hit], sol.q[hit], sol.lam[hit]))
+        return sol
+
+    counts = write_solutions(args.out, itertools.chain([first], chunks), solve, n, kind)
     extra = [np.concatenate(parts) for parts in zip(*rescued)]
-    note = f"; {len(extra[0])} needed the multistart fallback" \
-        if args.method == "coin" and not limited else ""
+    note = f"; {len(extra[0])} needed the multistart fallback" if fallback else ""
     if args.update_table and len(extra[0]):
-        table.with_extra_samples(*extra).save(args.table)
+        save_table(table.with_extra_samples(*extra), args.table)
         note += f", added to {args.table}"
-    summary = ", ".join(f"{c} {label}" for c, label in zip(counts, STATUS_LABELS) if c)
-    print(f"solved {counts.sum()} targets with {args.method}: {summary}{note} -> {args.out}")
+    print(f"solved {counts.sum()} targets with {args.method}: {status_summary(counts)}{note} "
+          f"-> {args.out}")
 
 
 def cmd_demo(args) -> None:
@@ -165,27 +242,32 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("presets", help="list the built-in arms").set_defaults(func=cmd_presets)
 
     def training_options(sp, seeds_help="multistart seeds per training sample"):
-        sp.add_argument("--samples", type=positive_int, default=200,
-                        help="training samples along the x-axis (default 200)")
-        sp.add_argument("--seeds", type=positive_int, default=1024,
-                        help=f"{seeds_help} (default 1024)")
+        sp.add_argument("--samples", type=positive_int,
+                        help="training samples along each training ray (default 200 planar, "
+                             f"{SPATIAL_TRAINING['samples']} spatial)")
+        sp.add_argument("--seeds", type=positive_int,
+                        help=f"{seeds_help} (default 1024 planar, "
+                             f"{SPATIAL_TRAINING['seeds']} spatial)")
         sp.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
         sp.add_argument("--devices", help="shard over JAX devices: all, local, a count, or "
                                           "ids like 0,2, (default: one device)")
         sp.add_argument("--ignore-limits", action="store_true",
-                        help="solve without the arm's joint_limits (default: respect them)")
+                        help="solve without the arm's joint limits (default: respect them)")
 
-    t = sub.add_parser("train", help="train along the x-axis and save a table")
-    t.add_argument("--arm", required=True, help="preset name or ARM.json")
+    arms = "preset name, ARM.json or ROBOT.urdf (with --tip)"
+    t = sub.add_parser("train", help="train along rays (planar or spatial) and save a table")
+    add_arm_options(t, arms, required=True)
     t.add_argument("--out", required=True, help="TABLE.npz to write")
     training_options(t)
     t.set_defaults(func=cmd_train)
 
     s = sub.add_parser("solve", help="solve the targets of a CSV")
-    s.add_argument("--arm", required=True, help="preset name or ARM.json")
-    s.add_argument("--tasks", required=True, help="TASKS.csv with header px,py")
+    add_arm_options(s, f"{arms}; optional with a spatial --table, checked against it")
+    s.add_argument("--tasks", required=True,
+                   help="TASKS.csv with header px,py (planar) or px,py,pz (spatial)")
     s.add_argument("--out", required=True, help="OUT.csv to write")
-    s.add_argument("--table", help="TABLE.npz from `coin-jax train` (trains first if absent)")
+    s.add_argument("--table", help="TABLE.npz from `coin-jax train`, planar or spatial (trains "
+                                   "first if absent)")
     s.add_argument("--method", choices=("coin", "paper", "multistart"), default="coin",
                    help="coin (default): rays + multistart fallback; paper: the paper's "
                         "single-axis COIN; multistart: the global reference")

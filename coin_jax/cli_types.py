@@ -4,18 +4,27 @@ import argparse
 from pathlib import Path
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, lowest: int, what: str) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    if value < lowest:
+        raise argparse.ArgumentTypeError(f"expected a {what} integer, got {value}")
     return value
 
 
-def check_output_file(path: str) -> None:
-    """An output file's directory must exist (checked before any long computation)."""
+def positive_int(text: str) -> int:
+    return _int_at_least(text, 1, "positive")
+
+
+def non_negative_int(text: str) -> int:
+    return _int_at_least(text, 0, "non-negative")
+
+
+def check_output_file(path: str | Path) -> None:
+    """An output file's (or directory's) parent directory must exist (checked before any
+    long computation)."""
     parent = Path(path).resolve().parent
     if not parent.is_dir():
         raise ValueError(f"{path}: directory {parent} does not exist")

@@ -208,21 +208,13 @@ def plot_spatial_tracking(chain, points, track, path: str | Path, every: int = 2
                           title: str = "") -> None:
     """Fig 7: a spatial arm tracking a 3-D trajectory (every `every`-th posture drawn), and
     the tilting moment and Newton iterations along the path. `track` is a `tracking.Track`."""
-    from .spatial import forward_kinematics, joint_frames
-
     sol = track.solution
     q = np.asarray(sol.q)
     fig = plt.figure(figsize=(12, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
-    # plot in (x, z, y) so the figure's vertical axis is coin_jax's up (y)
-    ax.plot(points[:, 0], points[:, 2], points[:, 1], "k-", lw=1, label="trajectory")
-    for k in range(0, len(q), every):
-        joints = np.asarray(joint_frames(chain, q[k])[1])
-        pts = np.concatenate([[[0.0, 0.0, 0.0]], joints, [np.asarray(forward_kinematics(chain, q[k]))]])
+    _path_axes(ax, points)
+    for pts in _arm_polylines(chain, q[::every]):
         ax.plot(pts[:, 0], pts[:, 2], pts[:, 1], "-o", ms=2, lw=1, alpha=0.6)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_zlabel("y (m, up)")
     ax.set_title(title or f"{chain.name}: {len(q)} waypoints")
     ax_eta = fig.add_subplot(1, 2, 2)
     ok = np.asarray(sol.status) == 0
@@ -240,3 +232,71 @@ def plot_spatial_tracking(chain, points, track, path: str | Path, every: int = 2
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _arm_polylines(chain, q):
+    """Base origin, joints and tip of every posture q (K, n) of a spatial chain: (K, n + 2, 3)."""
+    from .spatial import forward_kinematics, joint_frames
+
+    def polyline(qk):
+        return jax.numpy.concatenate([jax.numpy.zeros((1, 3)), joint_frames(chain, qk)[1],
+                                      forward_kinematics(chain, qk)[None]])
+    return np.asarray(jax.vmap(polyline)(jax.numpy.asarray(q)))
+
+
+def _path_axes(ax, points, arms=None) -> None:
+    """The trajectory on 3-D axes drawn in (x, z, y), so that the figure's vertical axis is
+    coin_jax's up (y); with `arms` (K, m, 3), equal scales that hold every posture."""
+    ax.plot(points[:, 0], points[:, 2], points[:, 1], "k-", lw=1, label="trajectory")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_zlabel("y (m, up)")
+    if arms is not None:
+        xyz = np.concatenate([points, arms.reshape(-1, 3)])[:, [0, 2, 1]]
+        mid, half = (xyz.max(0) + xyz.min(0)) / 2, (xyz.max(0) - xyz.min(0)).max() / 2 + 1e-3
+        ax.set(xlim=(mid[0] - half, mid[0] + half), ylim=(mid[1] - half, mid[1] + half),
+               zlim=(mid[2] - half, mid[2] + half))
+
+
+def animate_spatial_tracking(chain, points, track, out_dir: str | Path, frames: int = 48,
+                             dpi: int = 75, strip: int = 6) -> Path:
+    """The arm along the path: `out_dir`/track.gif (`frames` evenly spaced waypoints, Pillow
+    writer, 12 frames/s), or, where no GIF writer is available, a PNG strip of `strip`
+    postures, `out_dir`/track_strip.png. Returns the file written."""
+    from matplotlib import animation
+
+    q = np.asarray(track.solution.q)
+    gif = animation.PillowWriter.isAvailable()
+    picks = np.unique(np.linspace(0, len(q) - 1, frames if gif else strip).round().astype(int))
+    arms = _arm_polylines(chain, q[picks])
+    if not gif:
+        path = Path(out_dir) / "track_strip.png"
+        fig = plt.figure(figsize=(2.2 * len(picks), 2.6))
+        for i, (k, pts) in enumerate(zip(picks, arms)):
+            ax = fig.add_subplot(1, len(picks), i + 1, projection="3d")
+            _path_axes(ax, points, arms)
+            ax.plot(pts[:, 0], pts[:, 2], pts[:, 1], "-o", color="tab:blue", ms=2, lw=1.5)
+            ax.set_title(f"waypoint {k}", fontsize=7)
+            ax.tick_params(labelsize=5)
+        fig.tight_layout()
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        return path
+    path = Path(out_dir) / "track.gif"
+    fig = plt.figure(figsize=(4, 4))
+    ax = fig.add_subplot(projection="3d")
+    _path_axes(ax, points, arms)
+    ax.tick_params(labelsize=5)
+    ax.locator_params(nbins=4)  # tick labels are most of the drawing time
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.label.set_size(7)
+    arm, = ax.plot([], [], [], "-o", color="tab:blue", ms=2, lw=1.5)
+    title = ax.set_title("", fontsize=8)
+    writer = animation.PillowWriter(fps=12)
+    with writer.saving(fig, path, dpi):  # one draw per frame (FuncAnimation.save draws two)
+        for k, pts in zip(picks, arms):
+            arm.set_data_3d(pts[:, 0], pts[:, 2], pts[:, 1])
+            title.set_text(f"{chain.name}: waypoint {k} / {len(q)}")
+            writer.grab_frame()
+    plt.close(fig)
+    return path

@@ -135,18 +135,26 @@ def solve_with_fallback(table: TrainingTable, targets, options: SolverOptions = 
     """
     targets = np.asarray(targets, dtype=float)
     sol = as_numpy((solver or coin_solve)(table, targets, "coin", options, n_candidates))
+    path = retry_failures(sol, targets, lambda t: multistart_solve(
+        table.arm, t, n_seeds=fallback_seeds, seed=seed, progress=progress))
+    return sol, path
+
+
+def retry_failures(sol: Solution, targets, search) -> np.ndarray:
+    """The fallback's second pass (DESIGN.md fact 7): `search` (targets (R, d) -> Solution, a
+    multistart) on the compacted batch of the tasks of `sol` that did not converge, except the
+    unreachable and non-finite ones; its converged answers replace theirs in `sol` (NumPy, in
+    place). Returns the `SolvePath` of every task."""
     retry = np.flatnonzero((sol.status != Status.CONVERGED) & (sol.status != Status.UNREACHABLE)
                            & np.all(np.isfinite(targets), axis=1))
     path = np.full(len(targets), SolvePath.WARM_START, dtype=np.int8)
     if retry.size:
-        second = multistart_solve(table.arm, targets[retry], n_seeds=fallback_seeds, seed=seed,
-                                  progress=progress)
-        won = retry[second.status == Status.CONVERGED]
+        second = as_numpy(search(targets[retry]))
         keep = second.status == Status.CONVERGED
         for merged, found in zip(sol, second):
-            merged[won] = found[keep]
-        path[won] = SolvePath.FALLBACK
-    return sol, path
+            merged[retry[keep]] = found[keep]
+        path[retry[keep]] = SolvePath.FALLBACK
+    return path
 
 
 def as_numpy(solution: Solution) -> Solution:

@@ -85,15 +85,6 @@ def test_urdf_missing_links_and_files(tmp_path):
         urdf.load_urdf(_write(tmp_path, "<robot>", "bad.urdf"), tip="tool")
 
 
-@pytest.fixture(scope="module")
-def panda():
-    try:
-        path = urdf.example_robot_urdf("panda", "panda.urdf")
-    except ValueError as exc:
-        pytest.skip(f"Franka Panda URDF unavailable: {exc} (optional extra `robots`)")
-    return urdf.load_urdf(path, tip="panda_hand_tcp")
-
-
 def test_panda_fk_and_mass(panda):
     assert panda.n == 7
     q = np.array([0, -0.785, 0, -2.356, 0, 1.571, 0.785])

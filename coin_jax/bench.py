@@ -37,8 +37,9 @@ class BenchConfig:
     reference_seeds: int = 2048    # seeds of the global reference
     repeats: int = 5               # timed repeats after the warm-up
     single_repeats: int = 200      # repeats of the single-task latency
-    spatial_samples: int = 32      # spatial11: training samples along the x-axis
+    spatial_samples: int = 32      # spatial11: training samples along each ray
     spatial_seeds: int = 32        # ... and multistart seeds per sample / reference target
+    spatial_grid: tuple = (5, 8)   # ... training rays: sphere_directions(*grid), the default
     spatial_tasks: int = 500       # spatial11: trefoil waypoints timed as one batch
     spatial_reference_tasks: int = 20  # ... of which graded against the multistart
 
@@ -47,7 +48,8 @@ FULL = BenchConfig()
 QUICK = BenchConfig(train_samples=40, train_seeds=128, batches=(1, 100, 10_000), circle_tasks=19,
                     random_tasks=12, multistart_tasks=2, multistart_starts=100,
                     reference_seeds=512, repeats=3, single_repeats=50, spatial_samples=12,
-                    spatial_seeds=16, spatial_tasks=50, spatial_reference_tasks=4)
+                    spatial_seeds=16, spatial_grid=(3, 4), spatial_tasks=50,
+                    spatial_reference_tasks=4)
 
 
 def circle_targets(n: int) -> np.ndarray:
@@ -229,12 +231,15 @@ def _spatial11(config: BenchConfig, log) -> dict:
     import jax
 
     from .multistart import reaches_reference
-    from .spatial import multistart_solve, spatial_coin_solve, spatial_presets, spatial_train
+    from .spatial import (multistart_solve, spatial_coin_solve, spatial_presets, spatial_train,
+                          sphere_directions)
     from .timing import time_call
     from .tracking import trefoil
-    log(f"spatial11: training {config.spatial_samples} x {config.spatial_seeds} ...")
+    directions = sphere_directions(*config.spatial_grid)
+    log(f"spatial11: training {len(directions)} rays x {config.spatial_samples} samples x "
+        f"{config.spatial_seeds} seeds ...")
     table = spatial_train(spatial_presets()["spatial11"], n_samples=config.spatial_samples,
-                          n_seeds=config.spatial_seeds)
+                          n_seeds=config.spatial_seeds, directions=directions)
     targets = trefoil(config.spatial_tasks, table.centre, 1.4, 0.12)
     compile_s, run_s = time_call(lambda t: spatial_coin_solve(table, t), targets,
                                  repeats=config.repeats)
@@ -244,6 +249,7 @@ def _spatial11(config: BenchConfig, log) -> dict:
     ok = reaches_reference(jax.tree_util.tree_map(lambda x: np.asarray(x)[graded], sol), reference)
     return {"coin_us_per_task": run_s / len(targets) * 1e6, "global_rate": float(ok.mean()),
             "tasks": len(targets), "graded_tasks": len(graded), "compile_s": compile_s,
+            "rays": len(table.directions),
             "reference": f"{config.spatial_seeds}-seed spatial multistart"}
 
 

@@ -18,7 +18,7 @@ Q_TOL = 1e-4    # rad: ... and on every (wrapped) link angle
 TINY = BenchConfig(train_samples=16, train_seeds=64, batches=(1, 100), circle_tasks=3,
                    random_tasks=2, multistart_tasks=2, multistart_starts=4, reference_seeds=128,
                    repeats=1, single_repeats=2, spatial_samples=6, spatial_seeds=8,
-                   spatial_tasks=8, spatial_reference_tasks=2)
+                   spatial_grid=(3, 4), spatial_tasks=8, spatial_reference_tasks=2)
 
 
 def test_bench_writes_every_key_of_the_issue(tmp_path):

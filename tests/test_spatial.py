@@ -25,7 +25,9 @@ def arm11():
 
 @pytest.fixture(scope="module")
 def table11(arm11):
-    return sp.spatial_train(arm11, n_samples=16, n_seeds=24)
+    # 6 rays (the horizon ring and the poles) instead of the default 22: the targets here are
+    # in front of the arm, and the test budget is small (the 22-ray default: bench/)
+    return sp.spatial_train(arm11, n_samples=16, n_seeds=24, directions=sp.sphere_directions(3, 4))
 
 
 def _skew(v):
@@ -147,13 +149,15 @@ def _targets(centre):
 
 
 def test_rotation_alone_puts_the_training_tip_on_the_target(arm11, table11):
-    centre = jnp.asarray(table11.centre)
-    for p in _targets(table11.centre)[:-2]:
-        q0, _ = sp.warm_starts(arm11, table11.fit, centre, jnp.asarray(p))
-        for q in q0:  # both candidates: direct and over the top
-            radius = np.linalg.norm(sp.forward_kinematics(arm11, q) - table11.centre)
-            expected = table11.centre + (p - table11.centre) / np.linalg.norm(p - table11.centre) * radius
-            np.testing.assert_allclose(sp.forward_kinematics(arm11, q), expected, atol=1e-9)
+    targets = _targets(table11.centre)[:-2]
+    starts = jax.jit(jax.vmap(sp.warm_starts, (None, None, None, 0)))  # one compile, not eager
+    q0, _ = starts(arm11, table11.fit, jnp.asarray(table11.centre), jnp.asarray(targets))
+    fk = jax.jit(jax.vmap(jax.vmap(sp.forward_kinematics, (None, 0)), (None, 0)))
+    tips = np.asarray(fk(arm11, q0)) - table11.centre  # (T, C, 3): every candidate, both turns
+    direction = (targets - table11.centre) / np.linalg.norm(targets - table11.centre, axis=1,
+                                                             keepdims=True)
+    expected = direction[:, None] * np.linalg.norm(tips, axis=-1, keepdims=True)
+    np.testing.assert_allclose(tips, expected, atol=1e-9)
 
 
 def test_coin_matches_multistart_and_reports_failures(arm11, table11):

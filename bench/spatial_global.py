@@ -29,6 +29,10 @@ turntable4, whose lateral and polar rays have no strict minimum):
       the 32-seed reference, but it beat that reference on 172 targets, and the reference
       itself reached the 128-seed optimum on only 85.5 % of 200 (the default: 79.5 %): the
       reference is too weak there to grade a method; paper 13.9 % / 27.5 % with the fallback.
+  panda with a stronger reference (--targets 300 --seeds 128 --check-targets 100 --check-seeds
+      512; the 128-seed reference reached the 512-seed optimum on 96 / 100): 225 graded
+      targets, default 76.4 % (all converged; 23.6 % worse local minima), 78 % against the
+      512-seed reference; paper 16.4 % / 28.0 % with the fallback; 2.6 ms/task.
 """
 
 import argparse

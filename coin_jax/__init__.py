@@ -1,6 +1,7 @@
 """coin_jax: the COIN algorithm (Circles of Initialization) in JAX.
 
-Globally optimal, tip-over-aware postures for redundant planar arms, solved in batches.
+Globally optimal, tip-over-aware postures for redundant planar and spatial arms (`coin_jax.spatial`,
+URDF robots), solved in batches.
 The library never changes JAX's global configuration; enable float64 yourself with
 `jax.config.update("jax_enable_x64", True)` (the CLI does).
 """

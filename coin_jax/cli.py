@@ -209,7 +209,10 @@ def _stream_solutions(args, kind, n, first, chunks, solve_batch, table, save_tab
 
     from .coin import SolvePath
     from .io import padded_batches, status_summary, write_solutions
-    solve_padded = padded_batches(solve_batch, len(first))  # a short file is one batch
+    # the multistarts chunk internally; COIN chunks reuse one compilation (a short file is one
+    # batch)
+    solve_padded = solve_batch if args.method == "multistart" else \
+        padded_batches(solve_batch, len(first))
     rescued = []
 
     def solve(targets):

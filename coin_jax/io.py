@@ -114,12 +114,14 @@ def write_rows(f, targets: np.ndarray, solution: Solution, kind: str = "planar",
 
 def padded_batches(solve, batch: int):
     """`solve` (targets -> a pytree of per-target arrays, e.g. a Solution) run on every chunk
-    padded to `batch` rows, so all chunks reuse one compilation; results are trimmed back."""
+    padded to `batch` rows, so all chunks reuse one compilation; results are trimmed back.
+    The padding rows are NaN targets: every solver marks them `nonfinite` at once, and the
+    fallback never retries them."""
     import jax
 
     def run(targets):
         size = len(targets)
-        padded = np.concatenate([targets, np.repeat(targets[:1], batch - size, 0)])
+        padded = np.concatenate([targets, np.full((batch - size, targets.shape[1]), np.nan)])
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[:size], solve(padded))
     return run
 

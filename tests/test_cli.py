@@ -54,6 +54,22 @@ def test_solve_writes_every_row_in_order(tmp_path, table_file, capsys):
     np.testing.assert_allclose([l @ np.cos(q), l @ np.sin(q)], [1.2, 0.3], atol=1e-9)
 
 
+def test_chunked_solve_equals_one_batch(tmp_path, table_file, capsys):
+    """--chunk 2 on 5 rows pads the last chunk (with NaN rows): the same rows and values come
+    out as from one batch."""
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n3.0,0.0\n0.9,-0.2\n1.0,0.6\n0.4,0.8\n")
+    outs = []
+    for chunk in (2, 65536):
+        out = tmp_path / f"out{chunk}.csv"
+        code, stdout, _ = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out", out,
+                               "--table", table_file, "--chunk", chunk], capsys)
+        assert code == 0 and "solved 5 targets" in stdout and "0 needed" in stdout
+        outs.append(list(csv.DictReader(out.open())))
+    assert [r["status"] for r in outs[0]] == [r["status"] for r in outs[1]]
+    for a, b in zip(*outs):
+        np.testing.assert_allclose(float(a["eta"]), float(b["eta"]), atol=1e-12)
+
+
 def test_train_then_solve_with_paper_method(tmp_path, capsys):
     arm = write(tmp_path / "arm.json", json.dumps(
         {"kind": "planar", "name": "small", "link_lengths": [0.6, 0.5, 0.4],

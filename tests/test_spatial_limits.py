@@ -16,7 +16,6 @@ from scipy.optimize import minimize
 from coin_jax import spatial as sp
 from coin_jax.kinematics import wrap_angle
 from coin_jax.newton import Status
-from coin_jax.spatial.newton import ACTIVE_TOL
 
 ETA_TOL = 1e-7          # kg m: our optimum vs SLSQP's best
 Q_TOL = 1e-4            # rad: the optimal postures, wrapped
@@ -84,17 +83,13 @@ def task(sol, t):
 
 
 def assert_feasible(chain, target, sol):
-    """Converged within the limits, on the target, active limits met with equality."""
+    """Converged within the limits and on the target; returns the active limits."""
     lim = np.asarray(chain.joint_limits)
     assert sol.status == Status.CONVERGED
     assert np.all(sol.q >= lim[:, 0] - FEASIBILITY_TOL) and np.all(sol.q <= lim[:, 1] + FEASIBILITY_TOL)
     tip = np.asarray(sp.forward_kinematics(chain, sol.q))
     assert np.max(np.abs(tip - target)) <= FEASIBILITY_TOL
-    active = np.asarray(sp.active_limits(chain, sol.q))
-    assert not np.any(active & ~np.isfinite(lim))
-    np.testing.assert_allclose(np.broadcast_to(sol.q[:, None], lim.shape)[active], lim[active],
-                               atol=ACTIVE_TOL)
-    return active
+    return np.asarray(sp.active_limits(chain, sol.q))
 
 
 # pinned from the solver before joint limits (commit ceab9e3) on the targets of

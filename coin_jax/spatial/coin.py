@@ -168,7 +168,7 @@ def rotate_posture(chain: SpatialChain, centre, q, elevation, azimuth, over_the_
     beyond, the nearest reachable elevation."""
     circle = pitch_circle(chain, centre, q)
     want = jnp.linalg.norm(circle.tip) * jnp.sin(elevation) - circle.offset
-    spread = jnp.arccos(jnp.clip(want / jnp.maximum(circle.radius, 1e-300), -1.0, 1.0))
+    spread = jnp.arccos(jnp.clip(want / jnp.maximum(circle.radius, jnp.finfo(circle.radius.dtype).tiny), -1.0, 1.0))
     roots = wrap_angle(circle.phase + jnp.array([spread, -spread]))
     direct = jnp.argmin(jnp.abs(roots))
     pitch = roots[jnp.where(over_the_top, 1 - direct, direct)]
@@ -272,6 +272,7 @@ def _continue_rays(chain, targets, found, q, lam, eta):
     found one): it keeps the branch wherever it reaches the multistart optimum (DESIGN.md
     fact 1); angles are unwrapped along each ray. Arrays (K, S, ...), updated copies."""
     q, lam, eta = q.copy(), lam.copy(), eta.copy()
+    free = ~np.any(np.isfinite(np.asarray(chain.joint_limits)), axis=1)  # (n,) unbounded joints
     k_rays = np.arange(len(targets))
     prev = np.where(found[:, 0], 0, -1)
     for s in range(1, targets.shape[1]):
@@ -283,7 +284,9 @@ def _continue_rays(chain, targets, found, q, lam, eta):
             (np.asarray(cont.eta) <= eta[:, s] + SAME_ETA_TOL)
         q[take, s], lam[take, s], eta[take, s] = (np.asarray(x)[take] for x in
                                                   (cont.q, cont.lam, cont.eta))
-        q[go, s] = q[go, p[go]] + np.asarray(wrap_angle(q[go, s] - q[go, p[go]]))
+        # unwrap the unbounded joints only: limited ones are returned within their limits
+        step = np.asarray(wrap_angle(q[go, s] - q[go, p[go]]))
+        q[go, s] = np.where(free, q[go, p[go]] + step, q[go, s])
         prev = np.where(found[:, s], s, prev)
     return q, lam, eta
 
@@ -357,7 +360,7 @@ def warm_starts(chain: SpatialChain, fit: RayFit, centre, target, axis=None,
     C = min(n_candidates, K) (twice that over the top), + 1 with extra samples."""
     d = target - centre
     radius = jnp.linalg.norm(d)
-    u = d / jnp.maximum(radius, 1e-300)
+    u = d / jnp.maximum(radius, jnp.finfo(radius.dtype).tiny)
     beta = jnp.arctan2(u[1], jnp.hypot(u[0], u[2]))
     gamma = jnp.arctan2(u[2], u[0])
     n_rays = min(n_candidates, fit.directions.shape[0])

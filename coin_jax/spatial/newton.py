@@ -6,7 +6,7 @@ the planar O(n) Schur trick (DESIGN.md fact 6) does not apply.
 
 Joint limits (issue 8): eq 3 with lo_i <= q_i <= hi_i wherever `chain.joint_limits` is finite.
 Spatial q are the joint angles themselves, so the slacks are c = [q - lo; hi - q] >= 0
-(limits.py's G = [I; -I]). The method is limits.py's primal-dual interior point, in the same while_loop as
+(G = [I; -I], where limits.py's planar G = [D; -D] acts on absolute angles). The method is limits.py's primal-dual interior point, in the same while_loop as
 the unlimited solve: the log barrier -mu sum log c_j is added to L of eq 7, and Newton on the
 perturbed KKT conditions
     grad L - G^T z = 0,   h = 0,   z_j c_j = mu
@@ -168,7 +168,8 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     g_dq = jnp.where(mask, jnp.concatenate([dq, -dq]), 0.0)
     dz = jnp.where(mask, mu / slack - st.z - sigma * g_dq, 0.0)
     tau = jnp.maximum(0.99, 1.0 - mu_rel)
-    alpha = jnp.minimum(1.0, options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-300))
+    alpha = jnp.minimum(1.0, options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)),
+                                                          jnp.finfo(dq.dtype).tiny))
     alpha = jnp.minimum(alpha, _fraction_to_boundary(slack, g_dq, tau))
     alpha_z = _fraction_to_boundary(jnp.where(mask, st.z, 1.0), dz, tau)
     q, lam = st.q + alpha * dq, st.lam + alpha * dlam
@@ -254,7 +255,8 @@ def _project(chain, target, q, iterations: int = 25):
     def body(_, q):
         _, _, h, jac = lagrangian_derivatives(chain, q, jnp.zeros(3), target)
         dq = jac.T @ jnp.linalg.solve(jac @ jac.T + 1e-3 * jnp.eye(3), h)
-        return jnp.clip(q + dq * jnp.minimum(1.0, 0.5 / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-300)),
+        return jnp.clip(q + dq * jnp.minimum(1.0, 0.5 / jnp.maximum(jnp.max(jnp.abs(dq)),
+                                                                 jnp.finfo(dq.dtype).tiny)),
                         lo, hi)
     return jax.lax.fori_loop(0, iterations, body, q)
 

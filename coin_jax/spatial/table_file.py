@@ -30,7 +30,6 @@ FORMAT = "coin_jax.SpatialTable"
 FORMAT_VERSION = 1
 CONTAINERS = {"PolyFit": PolyFit, "SpatialChain": SpatialChain}
 SCALARS = {"bool": bool, "int": int, "float": float, "str": str}
-TABLE_KINDS = ("spatial", "planar")
 
 
 def save_spatial_table(table: SpatialTable, path: str | Path) -> None:

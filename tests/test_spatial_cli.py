@@ -213,6 +213,8 @@ def bad_tables(work, table):
                             lambda a: {**a, "format_version": np.asarray(99)}),
         "missing": _corrupt(work, table, "missing.npz",
                             lambda a: {k: v for k, v in a.items() if k != "fits.coeffs"}),
+        "rays": _corrupt(work, table, "rays.npz",
+                         lambda a: {**a, "directions": a["directions"][:-1]}),
     }
 
 
@@ -221,6 +223,7 @@ def bad_tables(work, table):
     ("truncated", "truncated or corrupt"),
     ("version", f"format_version 99, this coin_jax reads {FORMAT_VERSION}"),
     ("missing", "missing entry 'fits.coeffs'"),
+    ("rays", "rays x"),
 ])
 def test_load_errors_name_the_file(bad_tables, which, fragment):
     path = bad_tables[which]

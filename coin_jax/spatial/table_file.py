@@ -203,3 +203,11 @@ def _check_table(table: SpatialTable) -> None:
             raise ValueError(f"{f.name}: inconsistent shapes for a {n}-joint chain")
         if not all(np.all(np.isfinite(np.asarray(a))) for a in fit):
             raise ValueError(f"{f.name}: non-finite values")
+    # one fit and one row of samples per training ray: a mismatch would gather another
+    # ray's posture (jnp indexing clamps) instead of failing
+    rays, samples = len(table.directions), len(table.radii)
+    if np.shape(table.directions) != (rays, 3) or np.shape(table.fits.center)[0] != rays \
+            or np.shape(table.eta) != (rays, samples) or np.shape(table.q)[:2] != (rays, samples):
+        raise ValueError(f"directions, fits, eta, q: expected {rays} rays x {samples} radii, got "
+                         f"{np.shape(table.directions)}, {np.shape(table.fits.center)}, "
+                         f"{np.shape(table.eta)}, {np.shape(table.q)}")

@@ -1,6 +1,7 @@
 """Argument types and checks shared by the `coin-jax` subcommands."""
 
 import argparse
+import math
 from pathlib import Path
 
 
@@ -20,6 +21,24 @@ def positive_int(text: str) -> int:
 
 def non_negative_int(text: str) -> int:
     return _int_at_least(text, 0, "non-negative")
+
+
+def finite_float(text: str) -> float:
+    """A finite number: NaN and inf are refused here, not as non-finite targets later."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
+    return value
 
 
 def check_output_file(path: str | Path) -> None:

@@ -20,7 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_types import check_output_file, non_negative_int, positive_int
+from .cli_types import (check_output_file, finite_float, non_negative_int, positive_float,
+                        positive_int)
 
 SPATIAL_TRAINING = {"samples": 40, "seeds": 128}  # `spatial_train`'s defaults
 TRACK_TRAINING = {"samples": 32, "seeds": 32}
@@ -36,9 +37,9 @@ def add_spatial_parser(subparsers) -> None:
     t.add_argument("--mode", choices=("coin", "continuation"), default="coin")
     t.add_argument("--points", type=positive_int, default=500,
                    help="waypoints of a built-in trajectory (default 500)")
-    t.add_argument("--distance", type=float, help="trajectory middle ahead of the COIN centre, m "
+    t.add_argument("--distance", type=finite_float, help="trajectory middle ahead of the COIN centre, m "
                    "(default 0.55 of the reach)")
-    t.add_argument("--size", type=float, help="trajectory scale, m (default 0.05 of the reach)")
+    t.add_argument("--size", type=positive_float, help="trajectory scale, m (default 0.05 of the reach)")
     t.add_argument("--samples", type=positive_int, default=TRACK_TRAINING["samples"],
                    help=f"training samples along each ray (default {TRACK_TRAINING['samples']})")
     t.add_argument("--seeds", type=positive_int, default=TRACK_TRAINING["seeds"],

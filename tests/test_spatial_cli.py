@@ -298,3 +298,16 @@ def test_errors_are_one_line_exit_2_no_output(work, table, tasks, urdf_file, bad
     if names:
         assert str(files[names]) in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("option, value", [("--size", "nan"), ("--distance", "inf"),
+                                           ("--size", "-0.1")])
+def test_track_refuses_non_finite_lengths(work, table, capsys, option, value):
+    """argparse refuses them (its usage line, then one error line naming the option, exit 2)
+    before anything is read or written."""
+    out = work / "refused"
+    with pytest.raises(SystemExit) as info:
+        main(["track", "--table", str(table), option, value, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and f"argument {option}: expected a" in err
+    assert not out.exists()

@@ -55,7 +55,7 @@ def evaluate(name, count, reference_seeds, rng, sweep):
     regions = {"front": (beta >= FRONT_DEG[0]) & (beta <= FRONT_DEG[1]),
                "whole": np.ones(count, bool)}
 
-    paper, _ = timed(lambda: cj.coin_solve(table, targets, "paper"))
+    paper, _ = timed(lambda: cj.coin_solve(table, targets, method="paper"))
     plain, plain_s = timed(lambda: cj.coin_solve(table, targets))
     full, path = cj.solve_with_fallback(table, targets)
     rescued = path == cj.SolvePath.FALLBACK

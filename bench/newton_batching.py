@@ -1,4 +1,4 @@
-"""Newton alone, before/after the batching levers (DESIGN.md facts 6-7), on COIN's own starts.
+"""Newton alone, before/after the batching levers (docs/design.md), on COIN's own starts.
 
 python bench/newton_batching.py [TASKS]: times, on the planar4 preset and TASKS random reachable
 targets (default 100,000) x the candidates of `coin_solve`, the plain `vmap(newton_solve)` and
@@ -14,11 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from coin_jax import SolverOptions, newton_solve, preset, train
-from coin_jax import candidate_starts
-from coin_jax.bench import random_targets
-from coin_jax.newton import newton_solve_batch
-from coin_jax.problem import multiplier_estimate
+from coin_jax.planar import (SolverOptions, candidate_starts, multiplier_estimate, newton_solve,
+                             newton_solve_batch, preset, random_targets, train)
 
 
 def timed(fn, *args, repeats=5):
@@ -36,7 +33,7 @@ if __name__ == "__main__":
     jax.config.update("jax_enable_x64", True)
     n_tasks = int(sys.argv[1]) if len(sys.argv) > 1 else 100_000
     arm = preset("planar4")
-    table = train(arm, 200, 1024)
+    table = train(arm)
     targets = random_targets(arm, n_tasks, seed=2)
     q0 = candidate_starts(table, targets)[0]
     lanes = q0.shape[0] * q0.shape[1]

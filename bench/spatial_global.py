@@ -46,14 +46,12 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from coin_jax import spatial, urdf  # noqa: E402
-from coin_jax.coin import SolvePath, as_numpy  # noqa: E402
-from coin_jax.multistart import reaches_reference  # noqa: E402
-from coin_jax.newton import Solution, Status  # noqa: E402
-from coin_jax.timing import time_call  # noqa: E402
+from coin_jax import Solution, SolvePath, Status, reaches_reference, spatial, time_call  # noqa: E402
+from coin_jax.core.fallback import FALLBACK_SEEDS, as_numpy  # noqa: E402
 
 ETA_TOL = 1e-6  # kg m, as reaches_reference
 BAND = (0.32, 0.93)  # target radii, fractions of the reach bound from the pitch joint
+REFERENCE_SEED = 1  # the references draw other seeds than training (seed 0)
 
 
 def log(*args):
@@ -62,17 +60,9 @@ def log(*args):
 
 def load_chain(name: str):
     if name == "panda":
-        return urdf.load_urdf(urdf.example_robot_urdf("panda", "panda.urdf"), tip="panda_hand_tcp")
+        return spatial.load_urdf(spatial.example_robot_urdf("panda", "panda.urdf"),
+                                 tip="panda_hand_tcp")
     return spatial.spatial_presets()[name]
-
-
-def random_targets(centre, reach: float, n: int, seed: int):
-    """Uniform directions on the sphere, radii uniform in volume over BAND * reach."""
-    rng = np.random.default_rng(seed)
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    lo, hi = BAND[0] * reach, BAND[1] * reach
-    return centre + np.cbrt(rng.uniform(lo ** 3, hi ** 3, n))[:, None] * d
 
 
 def subset(sol: Solution, index) -> Solution:
@@ -85,14 +75,14 @@ def evaluate(table, targets, ref, graded, method, fallback_seeds, repeats):
     the targets it retries, per task of the whole batch."""
     n = len(targets)
     compile_s, coin_s = time_call(
-        lambda: spatial.spatial_coin_solve(table, targets, method=method), repeats=repeats)
-    first = as_numpy(spatial.spatial_coin_solve(table, targets, method=method))
+        lambda: spatial.coin_solve(table, targets, method=method), repeats=repeats)
+    first = as_numpy(spatial.coin_solve(table, targets, method=method))
     retried = np.flatnonzero((first.status != Status.CONVERGED)
                              & (first.status != Status.UNREACHABLE))
     fallback_s = time_call(lambda: spatial.multistart_solve(
-        table.chain, targets[retried], n_seeds=fallback_seeds), repeats=repeats)[1] \
+        table.arm, targets[retried], n_seeds=fallback_seeds), repeats=repeats)[1] \
         if retried.size else 0.0
-    merged, path = spatial.spatial_solve_with_fallback(table, targets, method=method,
+    merged, path = spatial.solve_with_fallback(table, targets, method=method,
                                                        fallback_seeds=fallback_seeds)
     first, ref_g = subset(first, graded), subset(ref, graded)
     merged, path = subset(merged, graded), path[graded]
@@ -126,31 +116,32 @@ def main():
     p.add_argument("--check-seeds", type=int, default=128)
     p.add_argument("--train-samples", type=int, default=40)
     p.add_argument("--train-seeds", type=int, default=128)
-    p.add_argument("--fallback-seeds", type=int, default=spatial.coin.DEFAULT_FALLBACK_SEEDS)
+    p.add_argument("--fallback-seeds", type=int, default=FALLBACK_SEEDS)
     p.add_argument("--repeats", type=int, default=3, help="timed warm calls (median)")
     p.add_argument("--json", metavar="OUT")
     args = p.parse_args()
     chain = load_chain(args.preset)
     log(f"{chain.name}: training {args.train_samples} radii x {args.train_seeds} seeds ...")
     start = time.perf_counter()
-    table = spatial.spatial_train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds,
+    table = spatial.train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds,
                                   progress=True)
     train_s = time.perf_counter() - start
-    reach = float(spatial.coin.default_radii(chain, 2)[-1] / 0.95)
-    targets = random_targets(table.centre, reach, args.targets, seed=1)
+    reach = spatial.pitch_reach(chain)
+    targets = spatial.random_targets(chain, args.targets, seed=1, band=BAND)
     log(f"reference: {args.targets} targets x {args.seeds} seeds ...")
     start = time.perf_counter()
-    ref = spatial.multistart_solve(chain, targets, n_seeds=args.seeds)
+    ref = spatial.multistart_solve(chain, targets, n_seeds=args.seeds, seed=REFERENCE_SEED)
     ref_s = time.perf_counter() - start
     graded = np.flatnonzero(np.asarray(ref.status) == Status.CONVERGED)
     log(f"reference check: {args.check_targets} targets x {args.check_seeds} seeds ...")
     check = graded[:args.check_targets]
-    strong = spatial.multistart_solve(chain, targets[check], n_seeds=args.check_seeds, seed=1)
+    strong = spatial.multistart_solve(chain, targets[check], n_seeds=args.check_seeds,
+                                      seed=REFERENCE_SEED + 1)
     found = np.asarray(strong.status) == Status.CONVERGED
     log("COIN ...")
     methods = [evaluate(table, targets, ref, graded, m, args.fallback_seeds, args.repeats)
                for m in spatial.METHODS]
-    default = as_numpy(spatial.spatial_coin_solve(table, targets[check]))
+    default = as_numpy(spatial.coin_solve(table, targets[check]))
     result = {
         "preset": chain.name, "joints": chain.n, "targets": args.targets,
         "graded_targets": int(len(graded)),
@@ -162,9 +153,9 @@ def main():
             "targets": int(len(check)), "seeds": args.check_seeds,
             "strong_found": float(found.mean()),
             "reference_reaches_strong": float(np.mean(reaches_reference(
-                subset(ref, check), strong, ETA_TOL)[found])),
+                subset(ref, check), strong, ETA_TOL, where=found)[found])),
             "default_reaches_strong": float(np.mean(reaches_reference(
-                default, strong, ETA_TOL)[found]))},
+                default, strong, ETA_TOL, where=found)[found]))},
         "fallback_seeds": args.fallback_seeds,
         "methods": methods,
     }

@@ -11,16 +11,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .kinematics import joint_positions  # noqa: E402
-from .training import TrainingTable, evaluate_fit  # noqa: E402
+from .core.fits import evaluate_fit  # noqa: E402
+from .planar.kinematics import joint_positions  # noqa: E402
+from .planar.training import TrainingTable  # noqa: E402
 
 
 def plot_training_history(table: TrainingTable, path: str | Path) -> None:
     """Fig 4: global joint angles and multipliers along the x-axis ray, with both fits."""
     n = table.arm.n
     grid = np.linspace(table.radii[0], table.radii[-1], 600)
-    x_axis = {"paper": table.fit("paper"),
-              "piecewise": jax.tree_util.tree_map(lambda a: a[0], table.fit("piecewise"))}
+    x_axis = {mode: table.axis_fit(mode) for mode in ("paper", "piecewise")}
     fits = {mode: np.asarray(jax.vmap(evaluate_fit, (None, 0))(fit, grid))
             for mode, fit in x_axis.items()}
     fig, (ax_q, ax_l) = plt.subplots(1, 2, figsize=(11, 4.2))

@@ -2,7 +2,7 @@
 to lower the worst-case optimal tilting moment over a set of targets.
 
 Every step re-solves the targets globally (multistart), attaches the implicit-function
-derivatives (`coin_jax.implicit.implicit_solution`) and takes an Adam step (optax, with a
+derivatives (`coin_jax.planar.implicit.implicit_solution`) and takes an Adam step (optax, with a
 cosine-decayed rate) on a smooth maximum (logsumexp) of the optimal eta*. Progress goes to
 stderr, the before/after numbers to stdout.
 Run: python examples/optimize_design.py  (about 11 s on a 2-core CPU)
@@ -18,7 +18,7 @@ import numpy as np
 import optax
 
 from coin_jax import PlanarArm, Status, multistart_solve
-from coin_jax.implicit import implicit_solution
+from coin_jax.planar.implicit import implicit_solution
 
 jax.config.update("jax_enable_x64", True)
 

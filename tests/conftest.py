@@ -20,7 +20,7 @@ def planar4_table(planar4):
 @pytest.fixture(scope="session")
 def panda():
     """The Franka Panda from the optional `robots` extra (CI's urdf step: pytest -k panda)."""
-    from coin_jax import urdf
+    from coin_jax.spatial import urdf
     try:
         path = urdf.example_robot_urdf("panda", "panda.urdf")
     except ValueError as exc:

@@ -8,7 +8,7 @@ import pytest
 from coin_jax import PlanarArm, com_positions, forward_kinematics
 from coin_jax.adaptive import (case_study, grid_scenarios, initial_posture, simulate,
                                summarize, sweep)
-from coin_jax.stability import (GRAVITY, arm_moment, balancing_displacement, base_moment,
+from coin_jax.adaptive.stability import (GRAVITY, arm_moment, balancing_displacement, base_moment,
                                 inertial_moment, inertial_moment_angular,
                                 inertial_moment_linear, min_norm_lever_arm, planar_to_3d,
                                 rod_inertia, rotation_z, second_difference, skew,

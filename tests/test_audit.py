@@ -11,12 +11,12 @@ import pytest
 from coin_jax import (PlanarArm, coin_solve, forward_kinematics, lagrangian,
                       lagrangian_derivatives, moment_coefficients, multistart_solve,
                       reaches_reference, reduced_hessian_is_pd, tilting_moment)
-from coin_jax.audit import (FRACTION_KEYS, audit_maps, audit_point, audit_report, audit_tasks,
-                            axis_fit, eq17_decomposition, front_domain_mask, lagrangian_hessian,
+from coin_jax.planar.audit import (FRACTION_KEYS, audit_maps, audit_point, audit_report, audit_tasks,
+                            eq17_decomposition, front_domain_mask, lagrangian_hessian,
                             workspace_audit, workspace_grid)
-from coin_jax.audit_cli import add_audit_parser, run_audit
-from coin_jax.kinematics import wrap_angle
-from coin_jax.training import evaluate_fit
+from coin_jax.cli.audit import add_parser as add_audit_parser, run_audit
+from coin_jax import wrap_angle
+from coin_jax import evaluate_fit
 
 AD_RTOL = 1e-12       # forward- vs reverse-mode autodiff: the same arithmetic, reordered
 FD_ATOL = 1e-5        # central second differences of L with step FD_STEP: O(h^2) + eps/h^2
@@ -202,7 +202,7 @@ def test_report_fractions_are_computed(tiny_audit):
 def test_batched_audit_matches_single_task(tiny_audit):
     table, opt = tiny_audit.table, tiny_audit.optimum
     i, j = 1, 2
-    s = np.asarray(evaluate_fit(axis_fit(table), tiny_audit.radii[i]))
+    s = np.asarray(evaluate_fit(table.axis_fit(), tiny_audit.radii[i]))
     beta = np.deg2rad(tiny_audit.betas_deg[j])
     one = audit_tasks(table.arm, jnp.asarray(s[None, :4]), jnp.asarray(s[None, 4:]),
                       jnp.asarray([beta]), jnp.asarray(opt.q[i, j][None]),

@@ -4,6 +4,7 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,8 +141,8 @@ def test_table_for_another_arm_and_unknown_preset(tmp_path, table_file, capsys):
 
 def test_console_script_entry_point(tmp_path):
     """The installed `coin-jax` runs in a fresh process (this is what CI calls)."""
-    result = subprocess.run([sys.executable, "-m", "coin_jax.cli", "presets"],
-                            capture_output=True, text=True, timeout=120)
+    script = Path(sys.executable).parent / "coin-jax"
+    result = subprocess.run([str(script), "presets"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and "planar4" in result.stdout
 
 

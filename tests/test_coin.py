@@ -46,7 +46,7 @@ def test_paper_mode_is_the_single_axis_method_and_loses_off_axis(planar4_table):
     comparison that motivates the default method (DESIGN.md fact 3)."""
     targets = circle_targets(1.4, 91)
     reference = multistart_solve(planar4_table.arm, targets, n_seeds=REFERENCE_SEEDS, seed=1)
-    paper = reaches_reference(coin_solve(planar4_table, targets, "paper"), reference, ETA_TOL)
+    paper = reaches_reference(coin_solve(planar4_table, targets, method="paper"), reference, ETA_TOL)
     beta = np.rad2deg(np.arctan2(targets[:, 1], targets[:, 0]))
     assert paper[(beta >= 0) & (beta <= 30)].all()
     assert not paper.all()
@@ -90,6 +90,6 @@ def test_results_do_not_depend_on_the_batch(planar4_table):
 
 def test_bad_method_and_shapes(planar4_table):
     with pytest.raises(ValueError, match="method"):
-        coin_solve(planar4_table, np.zeros((1, 2)), "gradient")
+        coin_solve(planar4_table, np.zeros((1, 2)), method="gradient")
     with pytest.raises(ValueError, match=r"targets: expected shape \(T, 2\)"):
         coin_solve(planar4_table, np.zeros((3,)))

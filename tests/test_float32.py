@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from coin_jax import Status, TrainingTable, coin_solve, constraint
-from coin_jax.precision import FLOAT32_TOL, float32_options, options_for_dtype
-from coin_jax.problem import moment_scale
+from coin_jax.core.precision import FLOAT32_TOL, float32_options, options_for_dtype
+from coin_jax.planar import moment_scale
 
 # float32 accuracy bounds, relative to the moment scale (eta, kg m) and the reach (|h|, m)
 ETA_RTOL = 10 * FLOAT32_TOL

@@ -3,7 +3,7 @@
 import numpy as np
 
 from coin_jax import Status, TrainingTable, coin_solve, multistart_solve, reaches_reference, train
-from coin_jax.coin import SolvePath, solve_with_fallback
+from coin_jax import SolvePath, solve_with_fallback
 
 ETA_TOL = 1e-6
 
@@ -18,7 +18,7 @@ def workspace_grid(arm, n_r=8, n_b=24):
 def test_targets_that_defeat_the_single_axis_warm_start_are_solved(planar4_table):
     targets = workspace_grid(planar4_table.arm)
     reference = multistart_solve(planar4_table.arm, targets, n_seeds=1024, seed=1)
-    paper = reaches_reference(coin_solve(planar4_table, targets, "paper"), reference, ETA_TOL)
+    paper = reaches_reference(coin_solve(planar4_table, targets, method="paper"), reference, ETA_TOL)
     defeated = np.flatnonzero(~paper)
     assert defeated.size > 0  # found by search over the grid, not hard-coded
     default = reaches_reference(coin_solve(planar4_table, targets[defeated]),

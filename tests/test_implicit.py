@@ -8,12 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from coin_jax import (Status, absolute_to_relative, coin_solve, lagrangian, multistart_solve,
-                      newton_solve)
-from coin_jax.newton import SolverOptions
-from coin_jax.implicit import (coin_solve_differentiable, implicit_solution, solve_differentiable,
-                               solve_limited_differentiable)
-from coin_jax.limits import LimitOptions, newton_solve_limited
+from coin_jax import (PlanarArm, SolverOptions, Status, absolute_to_relative, active_limits,
+                      coin_solve, lagrangian, multistart_solve, newton_solve, without_limits)
+from coin_jax.planar.implicit import (coin_solve_differentiable, implicit_solution,
+                                      solve_differentiable)
 
 FD_STEP = 1e-5     # central-difference step (m, kg)
 FD_RTOL = 1e-6     # agreement of the derivatives with the finite differences, relative ...
@@ -113,15 +111,15 @@ def test_coin_solve_differentiable_matches_coin_solve_and_jits(planar4_table):
 
 
 # ----------------------------------------------------------------------------- joint limits
-LIMITED = LimitOptions(tol=1e-13)  # tight limited optima for the finite differences
+LIMITED = SolverOptions(tol=1e-13, max_iter=80)  # tight limited optima for the FDs
 LIMIT_OFFSET = (0.2, 1.0)  # rad: joint 2's limits, above its unconstrained optimal angle
 WRONG_BY = 1e-2  # the unaugmented IFT misses the finite differences by more than this
 
-_limited_solve = jax.jit(newton_solve_limited, static_argnames="options")
+_limited_solve = jax.jit(newton_solve, static_argnames="options")
 
 
 def _resolve_limited(arm, target, sol):
-    out, _ = _limited_solve(arm, jnp.asarray(target), sol.q, sol.lam, LIMITED)
+    out = _limited_solve(arm, jnp.asarray(target), sol.q, sol.lam, LIMITED)
     assert out.status == Status.CONVERGED
     return out
 
@@ -134,9 +132,10 @@ def limited(planar4, optima):
     sol = _task(optima, 0)
     limits = np.array([[-np.inf, np.inf]] * planar4.n)
     limits[1] = absolute_to_relative(sol.q)[1] + np.array(LIMIT_OFFSET)
-    arm = dataclasses.replace(planar4, joint_limits=jnp.asarray(limits))
-    out, active = _limited_solve(arm, jnp.asarray(TARGETS[0]), sol.q, sol.lam, LIMITED)
+    arm = PlanarArm.create(planar4.link_lengths, planar4.link_masses, planar4.com_offsets, limits)
+    out = _limited_solve(arm, jnp.asarray(TARGETS[0]), sol.q, sol.lam, LIMITED)
     assert out.status == Status.CONVERGED
+    active = np.asarray(active_limits(arm, out.q))
     expected = np.zeros((planar4.n, 2), bool)
     expected[1, 0] = True  # joint 2's lower limit, and only it
     np.testing.assert_array_equal(active, expected)
@@ -146,11 +145,11 @@ def limited(planar4, optima):
 @jax.jit
 def _limited_target_derivatives(arm, target, sol, active):
     """d q*/d target and d eta*/d target, forward mode, with the active limits (`active`)
-    and without them (`active=None`: the unaugmented formula)."""
-    def q_eta(t, act):
-        out = implicit_solution(arm, t, sol, act)
+    and without them (the unaugmented formula of an arm without limits)."""
+    def q_eta(t, a, act):
+        out = implicit_solution(a, t, sol, act)
         return out.q, out.eta
-    return jax.jacfwd(q_eta)(target, active), jax.jacfwd(q_eta)(target, None)
+    return jax.jacfwd(q_eta)(target, arm, active), jax.jacfwd(q_eta)(target, without_limits(arm), None)
 
 
 def test_limited_target_derivatives_match_finite_differences(limited):
@@ -167,9 +166,9 @@ def test_limited_target_derivatives_match_finite_differences(limited):
         _close(absolute_to_relative(jac_q[:, k])[1], 0.0)
         assert np.max(np.abs(old_q[:, k] - fd_q)) > WRONG_BY
         assert abs(old_eta[k] - fd_eta) > WRONG_BY
-    # reverse mode through solve_limited_differentiable = forward mode; envelope theorem
-    grad_eta = jax.jit(jax.grad(lambda t: solve_limited_differentiable(
-        arm, t, sol.q, sol.lam, LIMITED)[0].eta))(jnp.asarray(target))
+    # reverse mode through solve_differentiable = forward mode; envelope theorem
+    grad_eta = jax.jit(jax.grad(lambda t: solve_differentiable(
+        arm, t, sol.q, sol.lam, LIMITED).eta))(jnp.asarray(target))
     _close(grad_eta, jac_eta)
     _close(grad_eta, -sol.lam)
 
@@ -183,7 +182,7 @@ def _limited_arm_gradient(arm, target, sol, active):
 def test_limited_arm_derivatives_match_finite_differences(limited, field):
     arm, target, sol, active = limited
     grads = getattr(_limited_arm_gradient(arm, target, sol, active), field)
-    old = getattr(_limited_arm_gradient(arm, target, sol, None), field)
+    old = getattr(_limited_arm_gradient(without_limits(arm), target, sol, None), field)
     base = getattr(arm, field)
     entries = [(1, 0)] if field == "joint_limits" else [(j,) for j in range(arm.n)]  # finite
     fds = []

@@ -1,5 +1,6 @@
-"""Joint limits (issue 8 part 1): interior-point solve against scipy SLSQP, the unconstrained
-solver on arms without limits, active-limit reports, COIN within limits."""
+"""Planar joint limits: every solver respects `arm.joint_limits` (the interior point of
+`planar.limits`), checked against scipy SLSQP; the interior point reduces to plain Newton on an
+arm without limits; active-limit reports; COIN within limits."""
 
 import jax
 import jax.numpy as jnp
@@ -7,18 +8,17 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from coin_jax import (PlanarArm, SolverOptions, Status, absolute_to_relative, coin_solve,
-                      feasible_seeds, moment_coefficients, multiplier_estimate,
-                      multistart_solve, newton_solve, preset, wrap_angle)
-from coin_jax.limits import (LimitOptions, coin_solve_limited, multistart_solve_limited,
-                             newton_solve_limited, project_into_limits, solve_limited_batch,
-                             train_limited)
+from coin_jax import (PlanarArm, SolverOptions, Status, absolute_to_relative, active_limits,
+                      coin_solve, feasible_seeds, moment_coefficients, multiplier_estimate,
+                      multistart_solve, newton_solve, newton_solve_batch, preset, train,
+                      wrap_angle)
+from coin_jax.planar import project_into_limits
+from coin_jax.planar.limits import limited_kernel
 
 ETA_TOL = 1e-7          # kg m: limited optimum vs SLSQP's best, and vs the unconstrained solver
 FEASIBILITY_TOL = 1e-9  # m for |h|, rad for a joint beyond its limit
 N_TASKS = 16
-# every limited solve below runs through solve_limited_batch's fixed-size block: one compilation
-solve_free = jax.jit(jax.vmap(newton_solve, (None, 0, 0, 0, None)), static_argnums=4)
+solve_batch = jax.jit(newton_solve_batch, static_argnames="options")
 
 
 def with_limits(arm, limits):
@@ -73,33 +73,25 @@ def assert_feasible(arm, target, sol, active):
                                atol=1e-8)
 
 
-def test_no_limits_reproduces_the_unconstrained_solver():
+def test_interior_point_without_limits_is_plain_newton():
+    """The interior point on an arm without a finite limit (masked bounds) takes Newton's steps:
+    same statuses and answers as the unconstrained solver from the same starts."""
     arm = preset("planar4")
     rng = np.random.default_rng(0)
     targets = jnp.asarray(random_targets(arm, rng, N_TASKS))
     q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(
         arm, targets, jax.random.PRNGKey(1), 1)[:, 0]
     lam0 = multiplier_estimate(arm, q0)
-    free = solve_free(arm, targets, q0, lam0, SolverOptions(max_iter=LimitOptions().max_iter))
-    limited, active = solve_limited_batch(arm, targets, q0, lam0)
+    options = SolverOptions(max_iter=80)
+    free = solve_batch(arm, targets, q0, lam0, options=options)
+    limited = jax.jit(jax.vmap(limited_kernel(arm, options).solve))(targets, q0, lam0)
     np.testing.assert_array_equal(limited.status, free.status)
     ok = np.asarray(free.status) == Status.CONVERGED
     assert ok.sum() >= N_TASKS // 2
     np.testing.assert_allclose(limited.eta[ok], free.eta[ok], atol=ETA_TOL)
     np.testing.assert_allclose(wrap_angle(limited.q - free.q)[ok], 0.0, atol=1e-6)
     np.testing.assert_allclose(limited.lam[ok], free.lam[ok], atol=1e-6)
-    assert not np.any(active)
-
-
-def test_no_limits_coin_matches_coin_solve(planar4, planar4_table):
-    arm, table = planar4, planar4_table
-    targets = random_targets(arm, np.random.default_rng(2), 32)
-    free = coin_solve(table, targets)
-    limited, active = coin_solve_limited(table, targets)
-    np.testing.assert_array_equal(limited.status, free.status)
-    ok = np.asarray(free.status) == Status.CONVERGED
-    np.testing.assert_allclose(limited.eta[ok], free.eta[ok], atol=ETA_TOL)
-    assert not np.any(active)
+    assert not np.any(active_limits(arm, limited.q))
 
 
 @pytest.mark.parametrize("arm_seed, n", [(0, 4), (1, 4), (2, 5)])
@@ -112,7 +104,8 @@ def test_matches_slsqp_on_random_arms(arm_seed, n):
     limits[rng.integers(n)] = [-np.inf, np.inf]  # one joint without limits
     arm = PlanarArm.create(lengths, rng.uniform(0.5, 4.0, n), joint_limits=limits)
     targets = random_targets(arm, rng, 4)
-    sol, active = multistart_solve_limited(arm, targets, n_seeds=64)
+    sol = multistart_solve(arm, targets, n_seeds=64)
+    active = np.asarray(active_limits(arm, sol.q))
     finite = np.where(np.isfinite(limits), limits, np.array([-np.pi, np.pi]))
     compared = 0
     for t, target in enumerate(targets):
@@ -140,7 +133,8 @@ def test_limit_that_excludes_the_unconstrained_optimum():
     side = 1 if theta[j] > 0 else 0  # cut the optimum's joint 0.3 rad short of it
     limits[j, side] = theta[j] - np.sign(theta[j]) * 0.3
     limited_arm = with_limits(arm, limits)
-    sol, active = multistart_solve_limited(limited_arm, target[None], n_seeds=64)
+    sol = multistart_solve(limited_arm, target[None], n_seeds=64)
+    active = np.asarray(active_limits(limited_arm, sol.q))
     assert sol.status[0] == Status.CONVERGED
     assert_feasible(limited_arm, target, task(sol, 0), active[0])
     assert active[0, j, side] and active[0].sum() >= 1
@@ -151,11 +145,11 @@ def test_limit_that_excludes_the_unconstrained_optimum():
     assert abs(sol.eta[0] - slsqp_best(limited_arm, target, starts)) <= ETA_TOL
     # the local solve from the unconstrained optimum (projected inside) reaches it too
     q0 = jnp.broadcast_to(project_into_limits(limited_arm, jnp.asarray(free.q[0])), (N_TASKS, 4))
-    local, local_active = solve_limited_batch(limited_arm, np.tile(target, (N_TASKS, 1)), q0,
-                                              multiplier_estimate(limited_arm, q0))
+    local = solve_batch(limited_arm, jnp.tile(target, (N_TASKS, 1)), q0,
+                        multiplier_estimate(limited_arm, q0))
     assert local.status[0] == Status.CONVERGED
     assert abs(local.eta[0] - sol.eta[0]) <= ETA_TOL
-    np.testing.assert_array_equal(local_active[0], active[0])
+    np.testing.assert_array_equal(active_limits(limited_arm, local.q[0]), active[0])
 
 
 def test_statuses_and_shapes():
@@ -166,7 +160,8 @@ def test_statuses_and_shapes():
     targets[3] = [1.7, 0.0]       # only the stretched arm reaches it
     q0 = np.tile(np.cumsum([0.6, -0.8, 0.5, -0.4]), (N_TASKS, 1))
     q0[3] = 0.0
-    sol, active = solve_limited_batch(arm, targets, q0, np.zeros((N_TASKS, 2)))
+    sol = solve_batch(arm, jnp.asarray(targets), jnp.asarray(q0), jnp.zeros((N_TASKS, 2)))
+    active = np.asarray(active_limits(arm, sol.q))
     assert active.shape == (N_TASKS, 4, 2) and active.dtype == bool
     assert sol.status[0] == Status.CONVERGED
     assert sol.status[1] == Status.UNREACHABLE
@@ -174,14 +169,9 @@ def test_statuses_and_shapes():
     assert sol.status[3] == Status.SINGULAR
     assert sol.iterations[1] == sol.iterations[2] == 0
     # a task's answer does not depend on its batch; the one-task API under jit and vmap agrees
-    alone, _ = solve_limited_batch(arm, targets[:1], q0[:1], np.zeros((1, 2)))
-    np.testing.assert_array_equal(alone.q[0], sol.q[0])
-    vmapped, vmapped_active = jax.jit(jax.vmap(newton_solve_limited, (None, 0, 0, 0)))(
-        arm, jnp.asarray(targets), jnp.asarray(q0), jnp.zeros((N_TASKS, 2)))
-    np.testing.assert_array_equal(vmapped.status, sol.status)
-    np.testing.assert_array_equal(vmapped.iterations, sol.iterations)
-    np.testing.assert_allclose(vmapped.q[0], sol.q[0], atol=1e-12)
-    np.testing.assert_array_equal(vmapped_active, active)
+    alone = jax.jit(newton_solve)(arm, jnp.asarray(targets[0]), jnp.asarray(q0[0]), jnp.zeros(2))
+    np.testing.assert_allclose(alone.q, sol.q[0], atol=1e-12)
+    assert alone.status == sol.status[0] and alone.iterations == sol.iterations[0]
 
 
 def test_projection_moves_starts_inside():
@@ -197,10 +187,11 @@ def test_projection_moves_starts_inside():
 
 def test_coin_within_limits_reaches_the_limited_multistart():
     arm = with_limits(preset("planar4"), np.tile([-2.2, 2.2], (4, 1)))
-    table = train_limited(arm, n_samples=24, n_seeds=64, n_rays=3)
+    table = train(arm, n_samples=24, n_seeds=64, n_rays=3)
     targets = random_targets(arm, np.random.default_rng(4), 32)
-    sol, active = coin_solve_limited(table, targets)
-    reference, _ = multistart_solve_limited(arm, targets, n_seeds=64)
+    sol = coin_solve(table, targets)
+    active = np.asarray(active_limits(arm, sol.q))
+    reference = multistart_solve(arm, targets, n_seeds=64, seed=1)
     ok = np.asarray(sol.status) == Status.CONVERGED
     for t in np.flatnonzero(ok):
         assert_feasible(arm, targets[t], task(sol, t), active[t])

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from coin_jax import (PlanarArm, Status, TrainingTable, arm_from_dict, coin_solve, constraint,
                       load_arm, train)
-from coin_jax.io import read_tasks
+from coin_jax.cli.tasks import read_tasks
 
 CONSTRAINT_TOL = 1e-9
 

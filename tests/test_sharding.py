@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from coin_jax.sharding import resolve_devices
+from coin_jax.planar.sharding import resolve_devices
 
 DEVICES = 8
 ATOL = 1e-12  # sharded vs single device, converged tasks (q rad, lam, eta kg m)
@@ -21,7 +21,7 @@ import sys
 import jax
 import numpy as np
 from coin_jax import TrainingTable, coin_solve, multistart_solve
-from coin_jax.sharding import coin_solve_sharded, multistart_solve_sharded, resolve_devices
+from coin_jax.planar.sharding import coin_solve_sharded, multistart_solve_sharded, resolve_devices
 
 assert len(jax.devices()) == {devices}, jax.devices()
 table = TrainingTable.load(sys.argv[1])
@@ -30,8 +30,8 @@ out = {{}}
 for name, single, sharded in [
         ("coin", lambda: coin_solve(table, targets),
          lambda: coin_solve_sharded(table, targets, devices=resolve_devices("all"))),
-        ("paper", lambda: coin_solve(table, targets, "paper"),
-         lambda: coin_solve_sharded(table, targets, "paper", devices=resolve_devices("3"))),
+        ("paper", lambda: coin_solve(table, targets, method="paper"),
+         lambda: coin_solve_sharded(table, targets, method="paper", devices=resolve_devices("3"))),
         ("multistart", lambda: multistart_solve(table.arm, targets[:21], n_seeds=32, chunk=2),
          lambda: multistart_solve_sharded(table.arm, targets[:21], n_seeds=32, chunk=2))]:
     for kind, solve in (("single", single), ("sharded", sharded)):

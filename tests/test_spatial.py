@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from coin_jax import preset, spatial as sp, tracking
-from coin_jax.kinematics import forward_kinematics as planar_fk
-from coin_jax.moment import tilting_moment as planar_eta
-from coin_jax.multistart import reaches_reference
-from coin_jax.newton import Status
+from coin_jax import preset, spatial as sp
+from coin_jax.spatial import tracking
+from coin_jax.planar import forward_kinematics as planar_fk
+from coin_jax.planar import tilting_moment as planar_eta
+from coin_jax import reaches_reference
+from coin_jax import Status
 
 REFERENCE_TOL = 1e-6  # kg m: COIN reaches the multistart optimum when eta <= eta_ref + this
 N_TARGETS = 8         # COIN batch and tracking share one compiled shape
@@ -27,7 +28,7 @@ def arm11():
 def table11(arm11):
     # 6 rays (the horizon ring and the poles) instead of the default 22: the targets here are
     # in front of the arm, and the test budget is small (the 22-ray default: bench/)
-    return sp.spatial_train(arm11, n_samples=16, n_seeds=24, directions=sp.sphere_directions(3, 4))
+    return sp.train(arm11, n_samples=16, n_seeds=24, directions=sp.sphere_directions(3, 4))
 
 
 def _skew(v):
@@ -151,7 +152,7 @@ def _targets(centre):
 def test_rotation_alone_puts_the_training_tip_on_the_target(arm11, table11):
     targets = _targets(table11.centre)[:-2]
     starts = jax.jit(jax.vmap(sp.warm_starts, (None, None, None, 0)))  # one compile, not eager
-    q0, _ = starts(arm11, table11.fit, jnp.asarray(table11.centre), jnp.asarray(targets))
+    q0, _ = starts(arm11, table11.device, jnp.asarray(table11.centre), jnp.asarray(targets))
     fk = jax.jit(jax.vmap(jax.vmap(sp.forward_kinematics, (None, 0)), (None, 0)))
     tips = np.asarray(fk(arm11, q0)) - table11.centre  # (T, C, 3): every candidate, both turns
     direction = (targets - table11.centre) / np.linalg.norm(targets - table11.centre, axis=1,
@@ -162,7 +163,7 @@ def test_rotation_alone_puts_the_training_tip_on_the_target(arm11, table11):
 
 def test_coin_matches_multistart_and_reports_failures(arm11, table11):
     targets = _targets(table11.centre)
-    sol = sp.spatial_coin_solve(table11, targets)
+    sol = sp.coin_solve(table11, targets)
     status = np.asarray(sol.status)
     assert status[-2] == Status.NONFINITE and status[-1] == Status.UNREACHABLE
     good = slice(0, N_TARGETS - 2)

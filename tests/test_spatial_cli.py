@@ -17,7 +17,7 @@ import pytest
 
 from coin_jax import spatial as sp
 from coin_jax.cli import main
-from coin_jax.spatial.table_file import FORMAT_VERSION, table_kind
+from coin_jax.core.table_file import FORMAT_VERSION, table_class
 
 TRAINING = ["--samples", 8, "--seeds", 8]
 TASKS = "px,py,pz\n0.8,0.5,0.3\n0.5,0.2,-0.4\n5,0,0\n0.3,0.9,0.0\n"  # the third is unreachable
@@ -103,7 +103,7 @@ def _check_constraint(chain, rows):
 
 
 def test_train_then_solve_round_trip(table, solved):
-    assert table_kind(table) == "spatial"
+    assert table_class(table) is sp.SpatialTable
     assert list(solved[0]) == ["px", "py", "pz", "status", "iterations", "residual", "eta",
                                "q1", "q2", "q3", "q4"]
     assert [r["status"] for r in solved] == ["converged", "converged", "unreachable",
@@ -138,16 +138,16 @@ def _same(a, b):
 
 
 def test_save_load_round_trip_is_exact(work, table):
-    loaded = sp.load_spatial_table(table, sp.spatial_presets()["turntable4"])
+    loaded = sp.SpatialTable.load(table, sp.spatial_presets()["turntable4"])
     again = work / "again.npz"
-    sp.save_spatial_table(loaded, again)
-    _same(loaded, sp.load_spatial_table(again))
+    loaded.save(again)
+    _same(loaded, sp.SpatialTable.load(again))
     # extra samples (e.g. from --update-table) and JAX arrays survive too
     grown = loaded.with_extra_samples(loaded.centre[None] + [0.7, 0.1, 0.2],
                                       loaded.q[0, :1], loaded.lam[0, :1])
     grown = dataclasses.replace(grown, centre=jnp.asarray(grown.centre))
-    sp.save_spatial_table(grown, again)
-    _same(grown, sp.load_spatial_table(again))
+    grown.save(again)
+    _same(grown, sp.SpatialTable.load(again))
 
 
 def test_urdf_train_solve_matches_the_preset(work, urdf_file, tasks, solved, capsys):
@@ -160,7 +160,7 @@ def test_urdf_train_solve_matches_the_preset(work, urdf_file, tasks, solved, cap
                       "--tasks", tasks, "--out", out], capsys)
     assert code == 0
     rows = list(csv.DictReader(out.open()))
-    _check_constraint(sp.load_spatial_table(table).chain, rows)
+    _check_constraint(sp.SpatialTable.load(table).arm, rows)
     assert [r["status"] for r in rows] == [r["status"] for r in solved]
     for ours, preset in zip(rows, solved):  # the same arm: the same optima
         if ours["status"] == "converged":
@@ -202,13 +202,14 @@ def _corrupt(work, table, name, edit):
 
 
 @pytest.fixture(scope="module")
-def bad_tables(work, table):
-    planar = work / "planar.npz"  # what `TrainingTable.save` writes has arm_json, no format
+def bad_tables(work, table, planar4_table):
+    planar = work / "planar.npz"  # the first wave's planar format had arm_json, no format tag
     np.savez(planar, format_version=np.asarray(1), arm_json=np.asarray("{}"))
+    planar4_table.save(work / "planar4.npz")
     truncated = work / "truncated.npz"
     truncated.write_bytes(table.read_bytes()[:2000])
     return {
-        "planar": planar, "truncated": truncated,
+        "planar": planar, "planar_table": work / "planar4.npz", "truncated": truncated,
         "version": _corrupt(work, table, "v99.npz",
                             lambda a: {**a, "format_version": np.asarray(99)}),
         "missing": _corrupt(work, table, "missing.npz",
@@ -219,7 +220,7 @@ def bad_tables(work, table):
 
 
 @pytest.mark.parametrize("which, fragment", [
-    ("planar", "a planar training table, not a coin_jax spatial table"),
+    ("planar", "a planar table of an older coin_jax (format 1)"),
     ("truncated", "truncated or corrupt"),
     ("version", f"format_version 99, this coin_jax reads {FORMAT_VERSION}"),
     ("missing", "missing entry 'fits.coeffs'"),
@@ -228,7 +229,7 @@ def bad_tables(work, table):
 def test_load_errors_name_the_file(bad_tables, which, fragment):
     path = bad_tables[which]
     with pytest.raises(ValueError) as info:
-        sp.load_spatial_table(path)
+        sp.SpatialTable.load(path)
     message = str(info.value)
     assert message.startswith(str(path)) and fragment in message and "\n" not in message
 
@@ -236,11 +237,11 @@ def test_load_errors_name_the_file(bad_tables, which, fragment):
 def test_load_checks_the_chain(table):
     chain = sp.spatial_presets()["turntable4"]
     heavier = dataclasses.replace(chain, link_masses=chain.link_masses * 1.01)
-    with pytest.raises(ValueError, match="trained for chain 'turntable4'.*link_masses differs"):
-        sp.load_spatial_table(table, heavier)
+    with pytest.raises(ValueError, match="trained for arm 'turntable4'.*link_masses differs"):
+        sp.SpatialTable.load(table, heavier)
     renamed = dataclasses.replace(chain, joint_names=("a", "b", "c", "d"))
     with pytest.raises(ValueError, match="joint_names"):
-        sp.load_spatial_table(table, renamed)
+        sp.SpatialTable.load(table, renamed)
 
 
 PLANAR_TASKS = "px,py\n1.0,0.2\n"
@@ -257,18 +258,20 @@ BAD_ROW = "px,py,pz\n0.8,0.5,0.3\n0.5,abc,0.1\n"
      "row 2, column py: not a number: 'abc'", "bad_row"),
     # tables and arms
     (["solve", "--table", "{planar}", "--arm", "turntable4", "--tasks", "{tasks}"],
-     "a planar table, but --arm 'turntable4' is a spatial arm", "planar"),
+     "a planar table of an older coin_jax", "planar"),
+    (["solve", "--table", "{planar_table}", "--arm", "turntable4", "--tasks", "{tasks}"],
+     "a planar table, but the arm 'turntable4' is a spatial arm", "planar_table"),
     (["solve", "--table", "{table}", "--arm", "planar4", "--tasks", "{tasks}"],
-     "a spatial table, but --arm 'planar4' is a planar arm", "table"),
+     "a spatial table, but the arm 'planar4' is a planar arm", "table"),
     (["solve", "--table", "{table}", "--arm", "spatial11", "--tasks", "{tasks}"],
-     "trained for chain 'turntable4' (4 joints), not for 'spatial11' (11 joints)", "table"),
+     "trained for arm 'turntable4' (4 joints), not for 'spatial11' (11 joints)", "table"),
     (["solve", "--table", "{truncated}", "--tasks", "{tasks}"], "truncated or corrupt",
      "truncated"),
     (["solve", "--table", "{version}", "--tasks", "{tasks}"], "format_version 99", "version"),
     (["solve", "--table", "{work}/nope.npz", "--tasks", "{tasks}"], "no such file", None),
     (["solve", "--tasks", "{tasks}"], "--arm or --table is required", None),
     (["solve", "--table", "{table}", "--tasks", "{tasks}", "--devices", "1"],
-     "--devices: not supported for spatial arms", None),
+     "--devices: only planar arms are sharded", None),
     (["solve", "--arm", "{urdf}", "--table", "{table}", "--tasks", "{tasks}"],
      "--tip LINK is required", "urdf"),
     (["solve", "--arm", "{urdf}", "--tip", "nope", "--table", "{table}", "--tasks", "{tasks}"],
@@ -280,7 +283,7 @@ BAD_ROW = "px,py,pz\n0.8,0.5,0.3\n0.5,abc,0.1\n"
     (["track", "--trajectory", "knot"], "--arm or --table is required", None),
     (["track", "--table", "{table}", "--trajectory", "{work}/knott.csv"],
      "--trajectory", None),
-    (["track", "--arm", "planar4"], "neither a spatial preset", None),
+    (["track", "--arm", "planar4"], "track needs a spatial arm", None),
 ])
 def test_errors_are_one_line_exit_2_no_output(work, table, tasks, urdf_file, bad_tables, capsys,
                                               argv, fragment, names):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from coin_jax import spatial as sp
-from coin_jax.coin import SolvePath
-from coin_jax.multistart import reaches_reference
-from coin_jax.newton import Solution, Status
+from coin_jax import SolvePath
+from coin_jax import reaches_reference
+from coin_jax import Solution, Status
 
 ETA_TOL = 1e-6        # kg m: reaching the multistart optimum (as reaches_reference)
 SAME_TRAINING = 1e-9  # rad / multiplier units: ray 0 of a multi-ray table vs one-ray training
@@ -25,12 +25,12 @@ def chain():
 
 @pytest.fixture(scope="module")
 def table(chain):
-    return sp.spatial_train(chain, n_samples=N_SAMPLES, n_seeds=N_SEEDS)
+    return sp.train(chain, n_samples=N_SAMPLES, n_seeds=N_SEEDS)
 
 
 @pytest.fixture(scope="module")
 def one_ray(chain):
-    return sp.spatial_train(chain, n_samples=N_SAMPLES, n_seeds=N_SEEDS, directions=sp.X_AXIS)
+    return sp.train(chain, n_samples=N_SAMPLES, n_seeds=N_SEEDS, directions=sp.X_AXIS)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def workspace(table):
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     targets = table.centre + d * rng.uniform(table.radii[0], table.radii[-1], (96, 1))
     targets = np.concatenate([targets, [[9.0, 0.0, 0.0], [np.inf, 1.0, 0.0]]])
-    ref = sp.multistart_solve(table.chain, targets, n_seeds=REFERENCE_SEEDS, seed=1)
+    ref = sp.multistart_solve(table.arm, targets, n_seeds=REFERENCE_SEEDS, seed=1)
     return targets, ref, np.asarray(ref.status) == Status.CONVERGED
 
 
@@ -73,8 +73,8 @@ def test_multi_ray_training_reproduces_the_one_ray_samples_on_ray_0(table, one_r
     np.testing.assert_allclose(table.eta[0], one_ray.eta[0], atol=SAME_TRAINING)
     np.testing.assert_array_equal(table.jumps[0], one_ray.jumps[0])
     targets = workspace[0]  # the paper method reads ray 0 alone: the same warm starts
-    np.testing.assert_allclose(sp.spatial_coin_solve(table, targets, method="paper").eta,
-                               sp.spatial_coin_solve(one_ray, targets).eta, atol=SAME_TRAINING)
+    np.testing.assert_allclose(sp.coin_solve(table, targets, method="paper").eta,
+                               sp.coin_solve(one_ray, targets).eta, atol=SAME_TRAINING)
 
 
 def test_both_turns_put_any_posture_on_the_target_direction(chain, table):
@@ -97,10 +97,10 @@ def test_both_turns_put_any_posture_on_the_target_direction(chain, table):
 def test_targets_that_defeat_the_one_ray_warm_start_are_solved_by_the_default(table, one_ray,
                                                                                workspace):
     targets, ref, found = workspace
-    paper = reaches_reference(sp.spatial_coin_solve(one_ray, targets), ref, ETA_TOL)
+    paper = reaches_reference(sp.coin_solve(one_ray, targets), ref, ETA_TOL, where=found)
     defeated = found & ~paper
     assert defeated.any()  # found by search over random targets, not hard-coded
-    default = reaches_reference(sp.spatial_coin_solve(table, targets), ref, ETA_TOL)
+    default = reaches_reference(sp.coin_solve(table, targets), ref, ETA_TOL, where=found)
     assert np.all(default[defeated])
 
 
@@ -108,7 +108,7 @@ def test_fallback_is_recorded_and_the_updated_table_needs_it_no_more(one_ray, wo
     """The one-ray table fails off-axis; the fallback's answers, stored as extra samples,
     warm-start the same queries directly. Unreachable and non-finite targets are not retried."""
     targets, ref, found = workspace
-    first, path = sp.spatial_solve_with_fallback(one_ray, targets,
+    first, path = sp.solve_with_fallback(one_ray, targets,
                                                  fallback_seeds=REFERENCE_SEEDS)
     assert first.status[-2:].tolist() == [Status.UNREACHABLE, Status.NONFINITE]
     assert path[-2:].tolist() == [SolvePath.WARM_START] * 2
@@ -120,12 +120,12 @@ def test_fallback_is_recorded_and_the_updated_table_needs_it_no_more(one_ray, wo
     assert np.all(first.status[warm] == Status.CONVERGED)
 
     updated = one_ray.with_extra_samples(targets[rescued], first.q[rescued], first.lam[rescued])
-    assert updated.extra_q.shape == (rescued.size, one_ray.chain.n)
-    again, path = sp.spatial_solve_with_fallback(updated, targets[rescued])
+    assert updated.extra_q.shape == (rescued.size, one_ray.arm.n)
+    again, path = sp.solve_with_fallback(updated, targets[rescued])
     assert np.all(path == SolvePath.WARM_START)
     assert np.all(again.status == Status.CONVERGED)
     np.testing.assert_allclose(again.eta, first.eta[rescued], atol=ETA_TOL)
-    tips = jax.vmap(sp.forward_kinematics, (None, 0))(updated.chain, jnp.asarray(again.q))
+    tips = jax.vmap(sp.forward_kinematics, (None, 0))(updated.arm, jnp.asarray(again.q))
     np.testing.assert_allclose(tips, targets[rescued], atol=1e-9)
 
 

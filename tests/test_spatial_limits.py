@@ -14,8 +14,8 @@ import pytest
 from scipy.optimize import minimize
 
 from coin_jax import spatial as sp
-from coin_jax.kinematics import wrap_angle
-from coin_jax.newton import Status
+from coin_jax import wrap_angle
+from coin_jax import Status
 
 ETA_TOL = 1e-7          # kg m: our optimum vs SLSQP's best
 Q_TOL = 1e-4            # rad: the optimal postures, wrapped

@@ -2,12 +2,11 @@
 
 import os
 
-import jax
 import numpy as np
 import pytest
 
 from coin_jax import PlanarArm, TrainingTable, evaluate_fit, multistart_solve, train
-from coin_jax.kinematics import wrap_angle
+from coin_jax import wrap_angle
 
 
 def test_samples_are_global_optima_on_their_rays(planar4_table):
@@ -46,7 +45,7 @@ def test_piecewise_fit_beats_the_single_polynomial(planar4_table):
     report = planar4_table.fit_report()
     assert report["piecewise"]["max_residual_q_rad"] < report["paper"]["max_residual_q_rad"]
     # the piecewise fit reproduces the x-axis samples it was fitted to
-    fit0 = jax.tree_util.tree_map(lambda a: a[0], planar4_table.fit("piecewise"))
+    fit0 = planar4_table.axis_fit("piecewise")
     t = planar4_table
     values = np.stack([np.asarray(evaluate_fit(fit0, r)) for r in t.radii])
     err = np.abs(values[:, :t.arm.n] - t.q[0])
@@ -58,9 +57,11 @@ def test_save_load_round_trip(planar4_table, tmp_path):
     planar4_table.save(path)
     back = TrainingTable.load(path, planar4_table.arm)
     np.testing.assert_array_equal(back.q, planar4_table.q)
-    for mode in ("paper", "piecewise"):
-        for a, b in zip(back.fits[mode], planar4_table.fits[mode]):
+    for field in ("fits", "paper_fit"):
+        for a, b in zip(getattr(back, field), getattr(planar4_table, field)):
             np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(back.arm.link_masses, planar4_table.arm.link_masses)
+    assert back.arm.name == planar4_table.arm.name and back.degree == planar4_table.degree
 
 
 def test_load_rejects_another_arm_and_broken_files(planar4_table, tmp_path):
@@ -71,11 +72,11 @@ def test_load_rejects_another_arm_and_broken_files(planar4_table, tmp_path):
         TrainingTable.load(path, other)
     truncated = tmp_path / "truncated.npz"
     truncated.write_bytes(path.read_bytes()[:1000])
-    with pytest.raises(ValueError, match=f"{truncated}: not a readable training table"):
+    with pytest.raises(ValueError, match=f"{truncated}: not a readable table file, truncated"):
         TrainingTable.load(truncated)
     foreign = tmp_path / "foreign.npz"
     np.savez(foreign, weights=np.ones(3))
-    with pytest.raises(ValueError, match="not a coin_jax training table"):
+    with pytest.raises(ValueError, match="not a coin_jax table"):
         TrainingTable.load(foreign)
     with pytest.raises(ValueError, match="no such file"):
         TrainingTable.load(tmp_path / "missing.npz")

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from coin_jax import spatial as sp, urdf
+from coin_jax import spatial as sp
+from coin_jax.spatial import urdf
 
 SMALL = """<robot name="small">
   <link name="base"><inertial><origin xyz="0 0 0.05"/><mass value="3"/>

@@ -10,6 +10,7 @@ the tip point `tip_xyz` to the last one. q are the relative joint angles of a re
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +27,7 @@ class SpatialChain:
     static. Build one with `SpatialChain.create`, which validates.
     """
 
+    KIND: ClassVar[str] = "spatial"
     origin_xyz: jax.Array     # (n, 3) joint i's position in joint i-1's frame, m
     origin_rot: jax.Array     # (n, 3, 3) joint i's fixed rotation from joint i-1's frame
     axes: jax.Array           # (n, 3) unit joint axes in their own frames

@@ -37,22 +37,22 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ..kinematics import absolute_to_relative, wrap_angle
-from ..limits import (_MU_DECREASE, _MU_POWER, _MU_SOLVED, _Z_SPREAD, LimitOptions,
-                      _fraction_to_boundary, project_into_limits)
-from ..multistart import best_of
-from ..newton import Solution, SolverOptions, Status
+from ..core.angles import wrap_angle
+from ..core.batching import chunked
+from ..core.interior import (ACTIVE_TOL, active_in_limits, boundary_tau, clip_multipliers,
+                             fraction_to_boundary, free_joints, into_box, next_barrier,
+                             uniform_in_limits)
+from ..core.selection import best_of
+from ..core.solution import MULTISTART_OPTIONS, Solution, SolverOptions, Status
 from .chain import SpatialChain
 from .problem import (TippingAxis, lagrangian_derivatives, lateral_axis, moment_scale,
                       multiplier_estimate, target_reachable, tilting_moment)
 
 INERTIA_SHIFT = 1e-2  # smallest Hessian shift of the inertia correction, times moment_scale
 STRICT_MIN = 1e-9     # smallest reduced-Hessian eigenvalue of a strict minimum, x moment_scale
-ACTIVE_TOL = 1e-6     # rad: a limit this close to the solution is active (`active_limits`)
-MARGIN = LimitOptions.margin  # starts move at least min(MARGIN, (hi - lo) / 4) inside, rad
-MU0 = LimitOptions.mu0        # initial barrier parameter, relative to moment_scale
+MARGIN = SolverOptions.margin  # starts move at least min(MARGIN, (hi - lo) / 4) inside, rad
+MU0 = SolverOptions.mu0        # initial barrier parameter, relative to moment_scale
 
 
 class _State(NamedTuple):
@@ -85,19 +85,11 @@ def _bound_force(v):
     return v[:n] - v[n:]
 
 
-def _free_joints(chain):
-    """(n,) bool: joints with neither limit, which keep their start and are returned wrapped."""
-    return ~jnp.isfinite(chain.joint_limits[:, 0]) & ~jnp.isfinite(chain.joint_limits[:, 1])
-
-
 def _into_limits(chain, q):
-    """q (n,) with every limited joint strictly inside its limits and the others unchanged.
-
-    `limits.project_into_limits` (nearest 2 pi representative, then at least
-    min(MARGIN, (hi - lo) / 4) inside) takes planar absolute angles, whose joint angles are
-    theta = D q: the cumulative sum turns spatial joint angles into such."""
-    inside = absolute_to_relative(project_into_limits(chain, jnp.cumsum(q), MARGIN))
-    return jnp.where(_free_joints(chain), q, inside)
+    """q (n,) with every limited joint strictly inside its limits (`core.interior.into_box`)
+    and the others unchanged."""
+    lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
+    return jnp.where(free_joints(chain.joint_limits), q, into_box(q, lo, hi, MARGIN))
 
 
 def _inner_box(chain):
@@ -115,8 +107,7 @@ def active_limits(chain: SpatialChain, q, tol: float = ACTIVE_TOL):
     multiplier z_j exceeds 1e-4 moment_scale is met within 1e-6 rad (tol = 1e-10).
     Meaningful for converged tasks; pass q as the solvers return it (limited joints are not
     wrapped)."""
-    limits = chain.joint_limits
-    return jnp.isfinite(limits) & (jnp.abs(jnp.asarray(q)[..., None] - limits) <= tol)
+    return active_in_limits(q, chain.joint_limits, tol)
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -144,10 +135,8 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     grad, hess, h, jac = lagrangian_derivatives(chain, st.q, st.lam, target, axis)
     slack = _slack(st.q, b, mask)
     # barrier update (Fiacco-McCormick, as limits.py): the subproblem at mu is solved to 10 mu
-    solved = _errors(chain, grad, h, st.z, slack, mask, st.mu_rel * scale_m) \
-        <= _MU_SOLVED * st.mu_rel
-    mu_rel = jnp.where(solved, jnp.maximum(options.tol / 10, jnp.minimum(
-        _MU_DECREASE * st.mu_rel, st.mu_rel ** _MU_POWER)), st.mu_rel)
+    mu_rel = next_barrier(st.mu_rel, _errors(chain, grad, h, st.z, slack, mask,
+                                             st.mu_rel * scale_m), options.tol)
     mu = mu_rel * scale_m
     sigma = jnp.where(mask, st.z / slack, 0.0)
     hess = hess + jnp.diag(sigma[:n] + sigma[n:])  # G^T diag(z/c) G
@@ -167,15 +156,14 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     dq, dlam = x[:n], x[n:]
     g_dq = jnp.where(mask, jnp.concatenate([dq, -dq]), 0.0)
     dz = jnp.where(mask, mu / slack - st.z - sigma * g_dq, 0.0)
-    tau = jnp.maximum(0.99, 1.0 - mu_rel)
+    tau = boundary_tau(mu_rel)
     alpha = jnp.minimum(1.0, options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)),
                                                           jnp.finfo(dq.dtype).tiny))
-    alpha = jnp.minimum(alpha, _fraction_to_boundary(slack, g_dq, tau))
-    alpha_z = _fraction_to_boundary(jnp.where(mask, st.z, 1.0), dz, tau)
+    alpha = jnp.minimum(alpha, fraction_to_boundary(slack, g_dq, tau))
+    alpha_z = fraction_to_boundary(jnp.where(mask, st.z, 1.0), dz, tau)
     q, lam = st.q + alpha * dq, st.lam + alpha * dlam
     slack = _slack(q, b, mask)
-    z = jnp.where(mask, jnp.clip(st.z + alpha_z * dz, mu / (_Z_SPREAD * slack),
-                                 _Z_SPREAD * mu / slack), 0.0)
+    z = clip_multipliers(st.z + alpha_z * dz, mu, slack, mask)
     grad, _, h, _ = lagrangian_derivatives(chain, q, lam, target, axis)
     return _State(q, lam, z, mu_rel, _errors(chain, grad, h, z, slack, mask, 0.0), st.it + 1,
                   singular, st.active)
@@ -214,7 +202,7 @@ def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions =
     """One task (target (3,), start q0 (n,), lam0 (3,)) in one lax.while_loop; vmappable.
 
     Within `chain.joint_limits` (module docstring; `without_limits` drops them): q0 is first
-    moved strictly inside. Status semantics as `coin_jax.newton`; q is returned with its
+    moved strictly inside. Status semantics as `core.solution.Status`; q is returned with its
     unlimited joints wrapped to [-pi, pi) and its limited ones within [lo, hi]."""
     axis = lateral_axis() if axis is None else axis
     finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)) & jnp.all(jnp.isfinite(lam0))
@@ -239,12 +227,11 @@ def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions =
          converged & ~strict, converged],
         [Status.NONFINITE, Status.UNREACHABLE, Status.NONFINITE, Status.SINGULAR,
          Status.NOT_MINIMUM, Status.CONVERGED], Status.MAX_ITER)
-    q = jnp.where(_free_joints(chain), wrap_angle(st.q), st.q)
+    q = jnp.where(free_joints(chain.joint_limits), wrap_angle(st.q), st.q)
     return Solution(q, st.lam, tilting_moment(chain, st.q, axis), status, st.it, st.res)
 
 
 # --------------------------------------------------------------------- multistart (II.E)
-MULTISTART_OPTIONS = SolverOptions(tol=1e-10, max_iter=60, max_step=0.5)
 
 
 def _project(chain, target, q, iterations: int = 25):
@@ -265,10 +252,7 @@ def random_postures(chain: SpatialChain, key, n_seeds: int):
     """Uniform joint angles over the limits, (n_seeds, n): over [lo, hi] (at most a 2 pi
     window from lo), from lo or up to hi over 2 pi where one side is unset, and over
     [-pi, pi] where both are."""
-    lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
-    start = jnp.where(jnp.isfinite(lo), lo, jnp.where(jnp.isfinite(hi), hi - 2 * jnp.pi, -jnp.pi))
-    width = jnp.minimum(hi - start, 2 * jnp.pi)
-    return jax.random.uniform(key, (n_seeds, chain.n), minval=start, maxval=start + width)
+    return uniform_in_limits(key, chain.joint_limits, n_seeds)
 
 
 def _multistart_one(chain, target, key, n_seeds, options, axis):
@@ -285,24 +269,23 @@ def _multistart_batch(chain, targets, key, n_seeds, options, axis):
         chain, targets, key, n_seeds, options, axis)
 
 
-def multistart_solve(chain: SpatialChain, targets, n_seeds: int = 128, seed: int = 0,
+def multistart_solve(chain: SpatialChain, targets, *, n_seeds: int = 128, seed: int = 0,
                      options: SolverOptions = MULTISTART_OPTIONS, chunk: int = 8,
-                     axis: TippingAxis | None = None) -> Solution:
-    """Global reference for targets (T, 3): random postures, DLS projection, Newton; the
-    lowest-eta converged strict minimum wins, within the joint limits (seeds, projection and
-    Newton stay inside them). Every task uses the same seed stream."""
-    targets = _targets(targets)
+                     progress: bool = False, axis: TippingAxis | None = None) -> Solution:
+    """Global reference for targets (T, 3), in chunks of `chunk` tasks (NumPy): random
+    postures, DLS projection, Newton; the lowest-eta converged minimum wins, within the joint
+    limits (seeds, projection and Newton stay inside them). Every task uses the same seed
+    stream, so a task's result does not depend on its batch."""
+    targets = check_targets(targets)
+    if n_seeds < 1:
+        raise ValueError(f"n_seeds: need at least 1, got {n_seeds}")
     axis = lateral_axis() if axis is None else axis
     key = jax.random.PRNGKey(seed)
-    n_tasks = len(targets)
-    pad = (-n_tasks) % chunk  # whole chunks: one compiled shape serves every call
-    padded = jnp.concatenate([targets, jnp.repeat(targets[:1], pad, 0)])
-    out = [_multistart_batch(chain, padded[i:i + chunk], key, n_seeds, options, axis)
-           for i in range(0, len(padded), chunk)]
-    return Solution(*(np.concatenate(xs)[:n_tasks] for xs in zip(*out)))
+    return chunked(lambda t: _multistart_batch(chain, t, key, n_seeds, options, axis), targets,
+                   chunk, progress)
 
 
-def _targets(targets):
+def check_targets(targets):
     targets = jnp.asarray(targets, dtype=jnp.result_type(float))
     if targets.ndim != 2 or targets.shape[1] != 3:
         raise ValueError(f"targets: expected shape (T, 3), got {targets.shape}")

@@ -1,0 +1,114 @@
+"""--arm, resolved once into a typed arm: a `PlanarArm` (planar preset or ARM.json) or a
+`SpatialChain` (spatial preset or ROBOT.urdf with --tip); the commands dispatch on its type."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .options import positive_int
+
+TRAINING_DEFAULTS = {"PlanarArm": {"samples": 200, "seeds": 1024},
+                     "SpatialChain": {"samples": 40, "seeds": 128}}  # `train`'s defaults
+
+
+def add_arm_options(parser, arm_help: str, required: bool = False) -> None:
+    """--arm, and --tip / --base for a URDF arm."""
+    parser.add_argument("--arm", required=required, help=arm_help)
+    parser.add_argument("--tip", help="tip link of a URDF arm (required with ROBOT.urdf)")
+    parser.add_argument("--base", help="base link of a URDF arm (default: the root link)")
+
+
+def add_training_options(parser, seeds_help: str = "multistart seeds per training sample",
+                         devices: bool = True) -> None:
+    """--samples, --seeds, --degree, --ignore-limits (and --devices)."""
+    planar, spatial = TRAINING_DEFAULTS["PlanarArm"], TRAINING_DEFAULTS["SpatialChain"]
+    parser.add_argument("--samples", type=positive_int,
+                        help=f"training samples along each training ray (default "
+                             f"{planar['samples']} planar, {spatial['samples']} spatial)")
+    parser.add_argument("--seeds", type=positive_int,
+                        help=f"{seeds_help} (default {planar['seeds']} planar, "
+                             f"{spatial['seeds']} spatial)")
+    parser.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
+    parser.add_argument("--ignore-limits", action="store_true",
+                        help="solve without the arm's joint limits (default: respect them)")
+    if devices:
+        parser.add_argument("--devices", help="planar arms: shard over JAX devices: all, local, "
+                                              "a count, or ids like 0,2, (default: one device)")
+
+
+def _is_urdf(spec: str) -> bool:
+    return spec.lower().endswith(".urdf")
+
+
+def resolve_arm(spec: str, tip: str | None = None, base: str | None = None,
+                ignore_limits: bool = False):
+    """The arm of --arm: a planar or spatial preset, ARM.json, or ROBOT.urdf from --base to
+    --tip; `ignore_limits` (--ignore-limits) drops its joint limits. ValueError naming the
+    file, joint or link."""
+    from ..api import without_limits
+    from ..planar import load_arm, preset, preset_names
+    from ..spatial import load_urdf, spatial_presets
+
+    if (tip or base) and not _is_urdf(spec):
+        raise ValueError(f"--tip/--base: only for a URDF arm, not for --arm {spec!r}")
+    if _is_urdf(spec):
+        if not tip:
+            raise ValueError(f"--tip LINK is required with the URDF arm {spec}")
+        try:
+            arm = load_urdf(spec, tip=tip, base=base)
+        except ValueError as exc:  # name the file in the errors about its contents too
+            prefix = f"{Path(spec)}: "
+            raise ValueError(str(exc) if str(exc).startswith(prefix) else prefix + str(exc)) \
+                from None
+    elif spec in preset_names():
+        arm = preset(spec)
+    elif spec in spatial_presets():
+        arm = spatial_presets()[spec]
+    elif Path(spec).is_file():
+        arm = load_arm(spec)
+    else:
+        raise ValueError(f"--arm: {spec!r} is neither a preset ({', '.join(preset_names())}, "
+                         f"{', '.join(spatial_presets())}) nor an existing ARM.json or .urdf file")
+    return without_limits(arm) if ignore_limits else arm
+
+
+def training_options(arm, samples: int | None, seeds: int | None) -> tuple[int, int]:
+    """--samples / --seeds, or the defaults of the arm's kind."""
+    defaults = TRAINING_DEFAULTS[type(arm).__name__]
+    return samples or defaults["samples"], seeds or defaults["seeds"]
+
+
+def devices_for(arm, spec: str | None):
+    """--devices: None keeps the single-device path; otherwise a list of JAX devices (planar
+    arms only)."""
+    if spec is None:
+        return None
+    from ..planar import PlanarArm
+    if not isinstance(arm, PlanarArm):
+        raise ValueError("--devices: only planar arms are sharded over devices")
+    from ..planar.sharding import resolve_devices
+    return resolve_devices(spec)
+
+
+def train_table(arm, samples: int, seeds: int, degree: int = 10, devices=None):
+    """Train `arm`'s table with a progress bar on stderr (planar: sharded over `devices`)."""
+    from ..api import train
+    if devices is None:
+        return train(arm, n_samples=samples, n_seeds=seeds, degree=degree, progress=True)
+    import functools
+
+    from ..planar.sharding import multistart_solve_sharded
+    return train(arm, n_samples=samples, n_seeds=seeds, degree=degree, progress=True,
+                 global_search=functools.partial(multistart_solve_sharded, devices=devices))
+
+
+def table_for(arm, table_path: str | None, samples: int, seeds: int, degree: int = 10,
+              devices=None):
+    """--table checked against the arm, or, without --table, a freshly trained table."""
+    from ..api import load_table
+    if table_path:
+        return load_table(table_path, arm)
+    print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds on each "
+          "training ray; save a table with `coin-jax train` to skip this)", file=sys.stderr)
+    return train_table(arm, samples, seeds, degree, devices)

@@ -1,0 +1,40 @@
+"""`coin-jax train`: train a table for any arm and save it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .arms import (add_arm_options, add_training_options, devices_for, resolve_arm,
+                   train_table, training_options)
+from .options import check_output_file
+
+
+def add_parser(subparsers) -> None:
+    t = subparsers.add_parser("train", help="train along rays (planar or spatial) and save a table")
+    add_arm_options(t, "preset name, ARM.json or ROBOT.urdf (with --tip)", required=True)
+    t.add_argument("--out", required=True, help="TABLE.npz to write")
+    add_training_options(t)
+    t.set_defaults(func=run)
+
+
+def run(args) -> None:
+    from ..planar import PlanarArm
+    arm = resolve_arm(args.arm, args.tip, args.base, args.ignore_limits)
+    samples, seeds = training_options(arm, args.samples, args.seeds)
+    devices = devices_for(arm, args.devices)
+    check_output_file(args.out)
+    table = train_table(arm, samples, seeds, args.degree, devices)
+    table.save(args.out)
+    residual = float(np.max(np.asarray(table.fits.residual)[..., :arm.n]))
+    if isinstance(arm, PlanarArm):
+        where = (f"{len(table.directions)} rays from the base, family jumps on the x-axis at "
+                 f"R = {[round(r, 4) for r in table.jump_radii(0)]}")
+    else:
+        where = (f"{len(table.directions)} rays from the COIN centre "
+                 f"{np.round(table.centre, 4).tolist()}, R = {table.radii[0]:.3f}..."
+                 f"{table.radii[-1]:.3f} m, {int(np.sum(table.jumps))} family jumps")
+    limited = bool(np.isfinite(np.asarray(arm.joint_limits)).any())
+    print(f"trained {arm.name} ({arm.KIND}, {arm.n} joints"
+          f"{', within its joint limits' * limited}): "
+          f"{len(table.radii)} samples x {seeds} seeds on {where}; max fit residual q "
+          f"{residual:.2e} rad -> {args.out}")

@@ -1,0 +1,103 @@
+"""Batches of independent Newton solves: lane compaction and chunked drivers.
+
+Under vmap a `lax.while_loop` steps every lane until the slowest one stops, so a few tasks
+that end at `max_iter` would cost every task `max_iter` iterations (docs/design.md).
+`solve_batch` therefore runs every lane at most `first_pass` iterations, then gathers the
+lanes still running into compact chunks, finishes them and scatters them back; both passes
+run in cache-sized blocks. It serves every solver that describes its per-task loop as a
+`Kernel`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Kernel(NamedTuple):
+    """One task's Newton loop as pure functions (the problem and options closed over).
+
+    The loop state is a NamedTuple with a boolean field `active` (False: the task is not
+    solved at all, e.g. a non-finite or unreachable target, or a padding lane).
+    """
+
+    init: Callable      # (target, q0, lam0) -> state
+    running: Callable   # (state, cap) -> bool: not converged, not failed, fewer than cap its
+    iterate: Callable   # (target, state, cap) -> state: steps while running(state, cap)
+    finish: Callable    # (target, q0, lam0, state) -> Solution
+    max_iter: int
+
+    def solve(self, target, q0, lam0):
+        """The whole solve of one task."""
+        state = self.iterate(target, self.init(target, q0, lam0), self.max_iter)
+        return self.finish(target, q0, lam0, state)
+
+
+def _iterate_blocks(kernel: Kernel, targets, state, cap: int, block: int):
+    """`kernel.iterate` vmapped over blocks of `block` lanes, one block after another: a
+    block's intermediates stay in cache (3-5x faster per lane-iteration than one batch-wide
+    vmap on a 2-core CPU) and each block stops at its own slowest lane, not the batch's."""
+    split = lambda x: x.reshape(-1, block, *x.shape[1:])  # noqa: E731
+    out = jax.lax.map(lambda a: jax.vmap(kernel.iterate, (0, 0, None))(a[0], a[1], cap),
+                      (split(targets), jax.tree_util.tree_map(split, state)))
+    return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
+
+
+def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
+                tail_fraction: float = 0.25, block: int = 1024):
+    """`vmap(kernel.solve)` over tasks (B, d), starts (B, n) and (B, m), with the same per-task
+    results, but without running every task to the slowest one (module doc). Jittable; a
+    batch of at most one block is plain `vmap(kernel.solve)`."""
+    batch = targets.shape[0]
+    if batch <= block:  # one block: the compaction machinery would cost more than it saves
+        return jax.vmap(kernel.solve)(targets, q0, lam0)
+    size = -(-batch // block) * block
+    if size > batch:  # pad to whole blocks with idle copies of the first task
+        targets, q0, lam0 = (
+            jnp.concatenate([x, jnp.broadcast_to(x[:1], (size - batch, *x.shape[1:]))])
+            for x in (targets, q0, lam0))
+    state = jax.vmap(kernel.init)(targets, q0, lam0)
+    state = state._replace(active=state.active & (jnp.arange(size) < batch))
+    state = _iterate_blocks(kernel, targets, state, min(first_pass, kernel.max_iter), block)
+    chunk = min(size, max(1, math.ceil(tail_fraction * batch / block)) * block)
+
+    def unfinished(st):
+        return jax.vmap(kernel.running, (0, None))(st, kernel.max_iter)
+
+    def finish_chunk(st):
+        idx = jnp.nonzero(unfinished(st), size=chunk, fill_value=size)[0]
+        sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), st)
+        sub = sub._replace(active=sub.active & (idx < size))  # padding lanes stay idle
+        sub = _iterate_blocks(kernel, targets[jnp.minimum(idx, size - 1)], sub,
+                              kernel.max_iter, block)
+        return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), st, sub)
+
+    state = jax.lax.while_loop(lambda st: jnp.any(unfinished(st)), finish_chunk, state)
+    sol = jax.vmap(kernel.finish)(targets, q0, lam0, state)
+    return jax.tree_util.tree_map(lambda x: x[:batch], sol)
+
+
+def chunked(solve: Callable, targets, chunk: int, progress: bool = False,
+            desc: str = "multistart"):
+    """solve(targets (chunk, d)) -> pytree of arrays with a leading task axis, over every
+    chunk of `targets` (the last one padded with copies of its first task, so one compiled
+    shape serves every call); NumPy results for the T tasks. `progress` shows a bar on
+    stderr that counts finished chunks."""
+    targets = np.asarray(targets)
+    n_tasks = len(targets)
+    if n_tasks == 0:
+        raise ValueError("targets: expected at least one task")
+    pad = (-n_tasks) % chunk
+    padded = np.concatenate([targets, np.repeat(targets[:1], pad, 0)]) if pad else targets
+    starts = range(0, len(padded), chunk)
+    if progress:
+        from tqdm import tqdm
+        starts = tqdm(starts, desc=desc, unit="chunk", leave=False)
+    # block per chunk so the progress bar counts finished work, not dispatched work
+    parts = [jax.block_until_ready(solve(padded[i:i + chunk])) for i in starts]
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n_tasks],
+                                  *parts)

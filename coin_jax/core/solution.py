@@ -1,0 +1,90 @@
+"""What every solver returns and takes: `Status`, `Solution` and `SolverOptions`.
+
+Failures inside jitted code are data, never exceptions: every task gets a status, its
+iteration count and its scaled KKT residual, and one failing task never changes the others.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Status(enum.IntEnum):
+    """Per-task outcome of a solve."""
+
+    CONVERGED = 0     # KKT residual below tol at a local minimum (strict, or flat: docs)
+    MAX_ITER = 1      # iteration cap reached first
+    SINGULAR = 2      # the KKT matrix could not be solved (e.g. arm fully stretched)
+    NONFINITE = 3     # NaN/inf in the target or the iterates
+    NOT_MINIMUM = 4   # KKT point with a direction of negative curvature (saddle, maximum)
+    UNREACHABLE = 5   # target decidably outside the workspace
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+STATUS_LABELS = tuple(s.label for s in Status)
+
+
+class Solution(NamedTuple):
+    """Result of a solve; every field has the batch shape of the tasks in front."""
+
+    q: jax.Array            # (..., n) angles, rad: absolute link angles (planar), joint angles (spatial)
+    lam: jax.Array          # (..., m) Lagrange multipliers (m = 2 planar, 3 spatial)
+    eta: jax.Array          # (...,) tilting moment at q, kg m
+    status: jax.Array       # (...,) int, a `Status`
+    iterations: jax.Array   # (...,) Newton iterations taken
+    residual: jax.Array     # (...,) scaled KKT residual at q
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Newton settings (static: hashable, part of the compiled function's identity).
+
+    tol: scaled KKT residual at which a task has converged (see each kind's `kkt_residual`).
+    max_iter: iteration cap per task.
+    max_step: largest change of any angle in one step, rad; longer steps are scaled down (a
+        plain safeguard: near a solution the full Newton step is always taken).
+    inertia_correction: when the KKT matrix has the wrong inertia (the quadratic model is not
+        convex on the constraint's tangent space, e.g. near a saddle), modify the Hessian so
+        that the step descends; near a strict minimum the inertia is right and the exact
+        Newton step is taken. Plain Newton (False) is the paper's method and converges to any
+        KKT point, saddles included (docs/design.md); `coin_solve(method="paper")` uses it.
+    mu0, margin: the interior point used wherever the arm has joint limits: the initial
+        barrier parameter (relative to the moment scale), and how far starts are moved inside
+        their limits, at least min(margin, (hi - lo) / 4) rad.
+    """
+
+    tol: float = 1e-10
+    max_iter: int = 30
+    max_step: float = 0.5
+    inertia_correction: bool = True
+    mu0: float = 1e-2
+    margin: float = 1e-2
+
+
+MULTISTART_OPTIONS = SolverOptions(tol=1e-10, max_iter=60, max_step=0.5)
+
+
+def classify(valid_input, reachable, finite_iterate, singular, converged, minimum):
+    """A task's `Status` from its flags (jittable), in order of precedence: non-finite input,
+    unreachable target, non-finite iterate, singular step, a KKT point that is not a minimum
+    (`minimum` False: a direction of negative curvature), converged, else the iteration cap."""
+    return jnp.select(
+        [~valid_input, ~reachable, ~finite_iterate, singular, converged & ~minimum, converged],
+        [Status.NONFINITE, Status.UNREACHABLE, Status.NONFINITE, Status.SINGULAR,
+         Status.NOT_MINIMUM, Status.CONVERGED], Status.MAX_ITER)
+
+
+def all_finite(*arrays):
+    """True where every entry of every array is finite (one task's inputs)."""
+    ok = True
+    for a in arrays:
+        ok = ok & jnp.all(jnp.isfinite(a))
+    return ok

@@ -1,0 +1,214 @@
+"""Spatial training (eq 19): global optima along rays from the COIN centre, their piecewise
+fits, and the `SpatialTable`.
+
+The paper trains one posture along the x-axis. The default trains K rays on a grid of
+elevations and azimuths (`geometry.sphere_directions`; ray 0 is the x-axis, so the paper's
+one-ray method stays available): a multistart at every radius of every ray, then
+continuation along each ray keeps the branch wherever it reaches the multistart optimum, and
+jumps split each ray's piecewise fit (`core.fits`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+from typing import ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core.angles import wrap_angle
+from ..core.fits import PolyFit, fit_piecewise, stack_fits
+from ..core.solution import MULTISTART_OPTIONS, Status
+from ..core.table_file import load_table, register, save_table
+from .chain import SpatialChain
+from .geometry import X_AXIS, check_directions, coin_centre, pitch_reach, sphere_directions
+from .newton import multistart_solve, newton_solve
+
+SAME_ETA_TOL = 1e-6  # kg m: a continued sample this close to the multistart eta keeps the branch
+
+
+class RayFit(NamedTuple):
+    """What the jitted warm start reads from a `SpatialTable` (one pytree of arrays)."""
+
+    fits: PolyFit               # sigma_k(R) = [q, lam] per ray, leading axis K
+    directions: jax.Array       # (K, 3) unit ray directions
+    extra_targets: jax.Array    # (E, 3) targets the fallback solved
+    extra_q: jax.Array          # (E, n)
+    extra_lam: jax.Array        # (E, 3)
+
+
+@register(SpatialChain)
+@dataclasses.dataclass(frozen=True)
+class SpatialTable:
+    """Global optima along K rays from the COIN centre and their piecewise fits.
+
+    Ray k points along directions[k] (ray 0: the x-axis, the paper's training axis); samples
+    without a strict minimum have NaN eta and are left out of the fit. The extra samples are
+    answers the fallback found online (`with_extra_samples`)."""
+
+    KIND: ClassVar[str] = "spatial"
+    arm: SpatialChain
+    centre: np.ndarray   # (3,) COIN centre, m
+    radii: np.ndarray    # (S,) m, the same on every ray
+    q: np.ndarray        # (K, S, n) joint angles, continuous along R on each ray
+    lam: np.ndarray      # (K, S, 3)
+    eta: np.ndarray      # (K, S) kg m; NaN: no strict minimum found
+    jumps: np.ndarray    # (K, S) bool: sample s starts a new family on ray k
+    fits: PolyFit        # sigma_k(R) = [q, lam], leading axis K
+    n_seeds: int
+    directions: np.ndarray = dataclasses.field(default_factory=lambda: X_AXIS.copy())  # (K, 3)
+    extra_targets: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    extra_q: np.ndarray | None = None  # (E, n); None: no extra samples
+    extra_lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+
+    def __post_init__(self):
+        if self.extra_q is None:
+            object.__setattr__(self, "extra_q", np.zeros((0, self.arm.n)))
+
+    @functools.cached_property
+    def device(self) -> RayFit:
+        """The warm start's data as one pytree of device arrays (what `coin.warm_starts`
+        takes), converted once per table, not per call; built eagerly even when first asked
+        for inside a traced function, so no tracer is cached."""
+        with jax.ensure_compile_time_eval():
+            return RayFit(PolyFit(*(jnp.asarray(a) for a in self.fits)),
+                          jnp.asarray(self.directions), jnp.asarray(self.extra_targets),
+                          jnp.asarray(self.extra_q), jnp.asarray(self.extra_lam))
+
+    def paper_fit(self) -> RayFit:
+        """Ray 0 alone and no extra samples: the paper's one-axis warm start."""
+        rays = self.device
+        return RayFit(PolyFit(*(a[:1] for a in rays.fits)), rays.directions[:1],
+                      rays.extra_targets[:0], rays.extra_q[:0], rays.extra_lam[:0])
+
+    def with_extra_samples(self, targets, q, lam) -> "SpatialTable":
+        """A table that also remembers these solved targets (T, 3), postures (T, n) and
+        multipliers (T, 3): a later query is also warm-started from its nearest one (the
+        paper's future work: update the training data online where the warm start failed)."""
+        targets, q, lam = (np.asarray(a, dtype=float) for a in (targets, q, lam))
+        if targets.ndim != 2 or targets.shape[1] != 3 or q.shape != (len(targets), self.arm.n) \
+                or lam.shape != (len(targets), 3):
+            raise ValueError(f"extra samples: expected targets (T, 3), q (T, {self.arm.n}), "
+                             f"lam (T, 3), got {targets.shape}, {q.shape}, {lam.shape}")
+        return dataclasses.replace(
+            self, extra_targets=np.concatenate([self.extra_targets, targets]),
+            extra_q=np.concatenate([self.extra_q, q]),
+            extra_lam=np.concatenate([self.extra_lam, lam]))
+
+    def save(self, path: str | Path) -> None:
+        """Write a versioned .npz atomically (`core.table_file`)."""
+        save_table(self, path)
+
+    @classmethod
+    def load(cls, path: str | Path, arm: SpatialChain | None = None) -> "SpatialTable":
+        """Read a table; with `arm`, check that it was trained for that chain."""
+        return load_table(path, arm, cls)
+
+    def check(self) -> None:
+        """The chain is valid (`SpatialChain.create` validates every field) and the arrays fit
+        it, one fit and one row of samples per training ray (the loader calls it; ValueError)."""
+        chain = self.arm
+        SpatialChain.create(**{f.name: getattr(chain, f.name)
+                               for f in dataclasses.fields(SpatialChain)})
+        n = chain.n
+        if np.shape(self.centre) != (3,):
+            raise ValueError(f"centre: expected shape (3,), got {np.shape(self.centre)}")
+        if np.shape(self.q)[-1:] != (n,) or np.shape(self.lam)[-1:] != (3,):
+            raise ValueError(f"q, lam: expected trailing axes {n} and 3, got {np.shape(self.q)} "
+                             f"and {np.shape(self.lam)}")
+        k = np.shape(self.fits.center)[-1]
+        if np.shape(self.fits.breaks)[-1] != k + 1 or \
+                np.shape(self.fits.coeffs)[-3:-1] != (k, n + 3):
+            raise ValueError(f"fits: inconsistent shapes for a {n}-joint chain")
+        if not all(np.all(np.isfinite(np.asarray(a))) for a in self.fits):
+            raise ValueError("fits: non-finite values")
+        # a mismatch would gather another ray's posture (jnp indexing clamps) instead of failing
+        rays, samples = len(self.directions), len(self.radii)
+        if np.shape(self.directions) != (rays, 3) or np.shape(self.fits.center)[0] != rays \
+                or np.shape(self.eta) != (rays, samples) or np.shape(self.q)[:2] != (rays, samples):
+            raise ValueError(f"directions, fits, eta, q: expected {rays} rays x {samples} radii, "
+                             f"got {np.shape(self.directions)}, {np.shape(self.fits.center)}, "
+                             f"{np.shape(self.eta)}, {np.shape(self.q)}")
+
+
+def default_radii(chain: SpatialChain, n_samples: int) -> np.ndarray:
+    """30 %..95 % of the reach bound from the pitch joint (the fully stretched and folded
+    arms are singular)."""
+    reach = pitch_reach(chain)
+    return np.linspace(0.3 * reach, 0.95 * reach, n_samples)
+
+
+@jax.jit(static_argnames="options")
+def _newton_rays(chain, targets, q0, lam0, options):
+    return jax.vmap(newton_solve, (None, 0, 0, 0, None))(chain, targets, q0, lam0, options)
+
+
+def _continue_rays(chain, targets, found, q, lam, eta):
+    """Continuation along every ray at once (each sample warm-started from the ray's previous
+    found one): it keeps the branch wherever it reaches the multistart optimum (DESIGN.md
+    fact 1); angles are unwrapped along each ray. Arrays (K, S, ...), updated copies."""
+    q, lam, eta = q.copy(), lam.copy(), eta.copy()
+    free = ~np.any(np.isfinite(np.asarray(chain.joint_limits)), axis=1)  # (n,) unbounded joints
+    k_rays = np.arange(len(targets))
+    prev = np.where(found[:, 0], 0, -1)
+    for s in range(1, targets.shape[1]):
+        go = found[:, s] & (prev >= 0)
+        p = np.maximum(prev, 0)
+        cont = _newton_rays(chain, jnp.asarray(targets[:, s]), jnp.asarray(q[k_rays, p]),
+                            jnp.asarray(lam[k_rays, p]), MULTISTART_OPTIONS)
+        take = go & (np.asarray(cont.status) == Status.CONVERGED) & \
+            (np.asarray(cont.eta) <= eta[:, s] + SAME_ETA_TOL)
+        q[take, s], lam[take, s], eta[take, s] = (np.asarray(x)[take] for x in
+                                                  (cont.q, cont.lam, cont.eta))
+        # unwrap the unbounded joints only: limited ones are returned within their limits
+        step = np.asarray(wrap_angle(q[go, s] - q[go, p[go]]))
+        q[go, s] = np.where(free, q[go, p[go]] + step, q[go, s])
+        prev = np.where(found[:, s], s, prev)
+    return q, lam, eta
+
+
+def train(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128, degree: int = 10,
+          seed: int = 0, progress: bool = False, radii=None, directions=None) -> SpatialTable:
+    """Train along rays from the COIN centre (eq 19): multistart at every radius of every ray
+    (one batched call), then continuation along each ray keeps the branch wherever it reaches
+    the multistart optimum; jumps split each ray's piecewise fit (`core.fits`).
+
+    directions: (K, 3), ray 0 the x-axis; default `sphere_directions()` (22 rays);
+    `X_AXIS` is the paper's single ray. Outermost radii where no ray has a strict minimum
+    (beyond the true reach) are dropped, as are rays other than ray 0 with fewer than two
+    minima; ValueError if the x-axis has fewer than two. `progress` shows a bar on stderr."""
+    centre = coin_centre(chain)
+    directions = sphere_directions() if directions is None else check_directions(directions)
+    radii = default_radii(chain, n_samples) if radii is None else np.asarray(radii, dtype=float)
+    if radii.ndim != 1 or len(radii) < 2 or not np.all(np.isfinite(radii)) or radii[0] <= 0 \
+            or np.any(np.diff(radii) <= 0):
+        raise ValueError(f"radii: expected at least 2 increasing positive radii, got {radii}")
+    targets = centre + radii[None, :, None] * directions[:, None, :]
+    ref = multistart_solve(chain, targets.reshape(-1, 3), n_seeds=n_seeds, seed=seed,
+                           progress=progress)
+    shape = targets.shape[:2]
+    found = (ref.status == Status.CONVERGED).reshape(shape)
+    if found[0].sum() < 2:
+        raise ValueError(f"training: multistart found a strict minimum at only "
+                         f"{int(found[0].sum())} of {len(radii)} radii on the x-axis; raise "
+                         "n_seeds or narrow the radii")
+    rays = np.flatnonzero(found.sum(1) >= 2)
+    # the reach bound is loose for arms with offsets: drop radii no ray could use
+    keep = int(np.max(np.flatnonzero(found[rays].any(0)))) + 1
+    found, targets = found[rays, :keep], targets[rays, :keep]
+    q, lam, eta = (np.asarray(x).reshape(*shape, -1)[rays, :keep]
+                   for x in (ref.q, ref.lam, ref.eta))
+    q, lam, eta = _continue_rays(chain, targets, found, q, lam, eta[..., 0])
+    q[~found], lam[~found], eta[~found] = np.nan, np.nan, np.nan
+    radii = radii[:keep]
+    fits, jumps = [], np.zeros(found.shape, bool)
+    for k in range(len(rays)):
+        ok = np.flatnonzero(found[k])
+        fit, starts = fit_piecewise(radii[ok], np.concatenate([q[k, ok], lam[k, ok]], 1), degree)
+        fits.append(fit)
+        jumps[k, ok[starts]] = True
+    return SpatialTable(chain, centre, radii, q, lam, eta, jumps, stack_fits(fits), n_seeds,
+                        directions[rays])

@@ -1,0 +1,212 @@
+"""URDF import: a `SpatialChain` from a base link to a named tip link (xml.etree only).
+
+Frames: URDF is z-up; coin_jax is y-up (x forward, y up, z lateral). The import converts at
+this boundary only, by the proper rotation C (urdf x, y, z -> coin x, -z, y as columns, i.e.
+coin = (x_u, z_u, -y_u)) applied to the base frame: the first joint's origin and the base
+link's COM. Everything downstream stays in the URDF's own link frames, so FK in coin_jax
+equals C times the URDF's FK.
+
+Joints on the base -> tip path: revolute joints become chain joints; continuous joints become
+unbounded revolute joints; fixed joints are folded into their neighbours (mass, COM and
+inertia by the parallel-axis theorem, origins composed); prismatic, floating and planar
+joints and mimic joints are rejected with an error naming the joint. Subtrees off the path
+(grippers' fingers, sensors) are frozen at zero joint values and folded into the link they
+hang from, so the chain's total mass is the robot's.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from .chain import SpatialChain
+
+URDF_TO_COIN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+REJECTED = ("prismatic", "floating", "planar")
+
+
+def _floats(text, field, count=3):
+    try:
+        values = [float(v) for v in (text or "").split()]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        raise ValueError(f"{field}: expected {count} numbers, got {text!r}")
+    return np.array(values)
+
+
+def rpy_matrix(rpy):
+    """URDF fixed-axis roll, pitch, yaw: R = Rz(y) Ry(p) Rx(r)."""
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def _origin(element, where):
+    """(R, p) of an <origin> child (identity when absent)."""
+    o = element.find("origin")
+    if o is None:
+        return np.eye(3), np.zeros(3)
+    return (rpy_matrix(_floats(o.get("rpy", "0 0 0"), f"{where} origin rpy")),
+            _floats(o.get("xyz", "0 0 0"), f"{where} origin xyz"))
+
+
+def _inertial(link):
+    """(mass, COM, inertia about the COM) in the link frame; zeros without <inertial>."""
+    name = f"link {link.get('name')!r}"
+    el = link.find("inertial")
+    if el is None:
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    rot, com = _origin(el, name)
+    mass_el, inertia_el = el.find("mass"), el.find("inertia")
+    mass = float(mass_el.get("value")) if mass_el is not None else 0.0
+    if not np.isfinite(mass) or mass < 0:
+        raise ValueError(f"{name}: mass must be finite and non-negative, got {mass}")
+    inertia = np.zeros((3, 3))
+    if inertia_el is not None:
+        get = lambda k: float(inertia_el.get(k, 0.0))  # noqa: E731
+        inertia = np.array([[get("ixx"), get("ixy"), get("ixz")],
+                            [get("ixy"), get("iyy"), get("iyz")],
+                            [get("ixz"), get("iyz"), get("izz")]])
+    return mass, com, rot @ inertia @ rot.T
+
+
+class _Body:
+    """Accumulated mass, first moment and inertia about the frame origin, in one frame."""
+
+    def __init__(self):
+        self.mass, self.moment, self.inertia = 0.0, np.zeros(3), np.zeros((3, 3))
+
+    def add(self, rot, pos, mass, com, inertia):
+        c = pos + rot @ com
+        self.mass += mass
+        self.moment += mass * c
+        self.inertia += rot @ inertia @ rot.T + mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+    def com(self):
+        return self.moment / self.mass if self.mass > 0 else np.zeros(3)
+
+    def inertia_about_com(self):
+        c = self.com()
+        return self.inertia - self.mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def load_urdf(path: str | Path, tip: str, base: str | None = None,
+              name: str | None = None) -> SpatialChain:
+    """Build the chain from `base` (default: the root link) to link `tip`; see the module doc."""
+    path = Path(path)
+    try:
+        root = ET.parse(path).getroot()
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except ET.ParseError as exc:
+        raise ValueError(f"{path}: not valid XML ({exc})") from None
+    return chain_from_urdf(root, tip, base, name or root.get("name") or path.stem)
+
+
+def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
+                    name: str = "robot") -> SpatialChain:
+    links = {link.get("name"): link for link in robot.findall("link")}
+    joints = robot.findall("joint")
+    parent_of = {}
+    children = {}
+    for j in joints:
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None:
+            raise ValueError(f"joint {j.get('name')!r}: needs <parent> and <child>")
+        parent_of[c.get("link")] = j
+        children.setdefault(p.get("link"), []).append(j)
+    if base is None:
+        roots = [k for k in links if k not in parent_of]
+        if len(roots) != 1:
+            raise ValueError(f"URDF: expected one root link, found {roots}")
+        base = roots[0]
+    for field, link in (("base", base), ("tip", tip)):
+        if link not in links:
+            raise ValueError(f"{field} link {link!r} is not in the URDF")
+    path = []  # joints from base to tip
+    link = tip
+    while link != base:
+        if link not in parent_of:
+            raise ValueError(f"tip link {tip!r} does not descend from base link {base!r}")
+        path.append(parent_of[link])
+        link = parent_of[link].find("parent").get("link")
+    path.reverse()
+    on_path = {j.get("name") for j in path}
+    for j in path:
+        kind = j.get("type")
+        if kind in REJECTED:
+            raise ValueError(f"joint {j.get('name')!r}: {kind} joints are not supported "
+                             "(revolute, continuous and fixed only)")
+        if kind not in ("revolute", "continuous", "fixed"):
+            raise ValueError(f"joint {j.get('name')!r}: unknown joint type {kind!r}")
+        if j.find("mimic") is not None:
+            raise ValueError(f"joint {j.get('name')!r}: mimic joints are not supported")
+
+    def fold(body, link_name, rot, pos):
+        """Add a link and every subtree off the path hanging from it (frozen at q = 0)."""
+        body.add(rot, pos, *_inertial(links[link_name]))
+        for j in children.get(link_name, []):
+            if j.get("name") not in on_path:
+                r, p = _origin(j, f"joint {j.get('name')!r}")
+                fold(body, j.find("child").get("link"), rot @ r, pos + rot @ p)
+
+    # walk the path: fixed joints compose into the pending origin (rot, pos), expressed in
+    # the frame of the last movable joint (or the base link)
+    bodies, origins, axes, limits, names = [_Body()], [], [], [], []
+    rot, pos = np.eye(3), np.zeros(3)
+    fold(bodies[0], base, rot, pos)
+    for j in path:
+        jname = j.get("name")
+        r, p = _origin(j, f"joint {jname!r}")
+        pos, rot = pos + rot @ p, rot @ r
+        if j.get("type") == "fixed":
+            fold(bodies[-1], j.find("child").get("link"), rot, pos)
+            continue
+        axis_el = j.find("axis")
+        axes.append(_floats(axis_el.get("xyz"), f"joint {jname!r} axis")
+                    if axis_el is not None else np.array([1.0, 0.0, 0.0]))
+        limit = j.find("limit")
+        if j.get("type") == "continuous" or limit is None:
+            limits.append([-np.inf, np.inf])
+        else:
+            limits.append([float(limit.get("lower", -np.inf)), float(limit.get("upper", np.inf))])
+        origins.append((rot, pos))
+        names.append(jname)
+        bodies.append(_Body())
+        rot, pos = np.eye(3), np.zeros(3)
+        fold(bodies[-1], j.find("child").get("link"), rot, pos)
+    if len(names) < 1:
+        raise ValueError(f"no revolute or continuous joint between {base!r} and {tip!r}")
+    # z-up -> y-up at the boundary: the base frame only
+    origin_rot = [r for r, _ in origins]
+    origin_xyz = [p for _, p in origins]
+    origin_rot[0] = URDF_TO_COIN @ origin_rot[0]
+    origin_xyz[0] = URDF_TO_COIN @ origin_xyz[0]
+    moving = bodies[1:]
+    return SpatialChain.create(
+        origin_xyz, axes, [b.mass for b in moving], [b.com() for b in moving], pos,
+        origin_rot=origin_rot, link_inertias=[b.inertia_about_com() for b in moving],
+        joint_limits=limits, base_mass=bodies[0].mass, base_com=URDF_TO_COIN @ bodies[0].com(),
+        name=name, joint_names=names)
+
+
+def example_robot_urdf(robot: str = "panda", file: str = "panda.urdf") -> Path:
+    """Path of a URDF in the optional `example-robot-data` wheel (the `robots` extra: its
+    files lie under cmeel.prefix/share/example-robot-data/robots/); ValueError when the wheel
+    or the file is not there."""
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        raise ValueError("example-robot-data is not installed (pip install "
+                         "example-robot-data)") from None
+    found = Path(dist.locate_file(
+        f"cmeel.prefix/share/example-robot-data/robots/{robot}_description/urdf/{file}"))
+    if not found.exists():
+        raise ValueError(f"{found}: not in this example-robot-data wheel")
+    return found

@@ -1,4 +1,4 @@
-"""Issue 5 evidence: is the default method global over the whole workspace?
+"""Is the default method global over the whole workspace?
 
 For each planar preset: random reachable targets (uniform over the annulus area), a
 multistart reference, then paper mode, default mode without the fallback, and default mode

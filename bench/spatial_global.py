@@ -1,4 +1,4 @@
-"""Issue 5 evidence for spatial COIN: global convergence over the whole workspace.
+"""Spatial COIN: global convergence over the whole workspace.
 
 Targets: directions uniform on the sphere around the COIN centre, radii uniform in volume
 within a reachable band, 32 %..93 % of the reach bound from the pitch joint (inside the

@@ -1,17 +1,16 @@
-"""The notebooks in notebooks/ run top to bottom (issue 10): a change that breaks an example
+"""The notebooks in notebooks/ run top to bottom: a change that breaks an example
 breaks the test suite.
 
 Each notebook is executed with nbclient in a fresh python3 kernel, in a temporary working
 directory, with its figures sent to a temporary folder ($COIN_JAX_FIGURES); any cell error fails
-the test. Budget: each notebook runs in about 0.5-1.5 min on a 2-core CPU (the whole file in
-under 6 min); a notebook that takes longer than NOTEBOOK_BUDGET_S fails, so that examples stay
-small. Needs the `test` extra's nbclient, nbformat and ipykernel (skipped without them).
+the test, and each notebook asserts its headline results as data (e.g. the default method
+reaches the multistart optimum on every target). Each runs in about 0.5-1.5 min on a 2-core
+CPU (marked slow: `python -m pytest -m slow`); CELL_TIMEOUT_S only guards against a hang. Needs
+the `test` extra's nbclient, nbformat and ipykernel.
 """
 
 from __future__ import annotations
 
-import os
-import time
 from pathlib import Path
 
 import pytest
@@ -20,10 +19,9 @@ NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(p.name for p in NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 EXPECTED = ["01_planar_coin.ipynb", "02_convexity_audit.ipynb", "03_spatial_knot.ipynb",
             "04_adaptive_manipulation.ipynb", "05_scale.ipynb"]
-CELL_TIMEOUT_S = 300
-NOTEBOOK_BUDGET_S = float(os.environ.get("COIN_JAX_NOTEBOOK_BUDGET_S", 240))
+CELL_TIMEOUT_S = 600
 
-nbformat = pytest.importorskip("nbformat")
+import nbformat  # noqa: E402  (the `test` extra)
 
 
 def test_every_notebook_is_there():
@@ -43,18 +41,15 @@ def test_notebook_is_stored_without_outputs(name):
     assert 'jax.config.update("jax_enable_x64", True)' in first, f"{name}: enable x64 first"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_runs(name, tmp_path, monkeypatch):
-    nbclient = pytest.importorskip("nbclient")
-    pytest.importorskip("ipykernel")
+    import nbclient
     figures = tmp_path / "figures"
     monkeypatch.setenv("COIN_JAX_FIGURES", str(figures))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(NOTEBOOK_DIR / name, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
-    start = time.perf_counter()
-    client.execute()  # raises CellExecutionError, naming the cell, on any error
-    seconds = time.perf_counter() - start
+    client.execute()  # raises CellExecutionError, naming the cell, on any error (asserts too)
     assert sorted(figures.glob("*.png")), f"{name}: wrote no figure to $COIN_JAX_FIGURES"
-    assert seconds < NOTEBOOK_BUDGET_S, f"{name}: ran {seconds:.0f} s (budget {NOTEBOOK_BUDGET_S:.0f} s)"

@@ -1,7 +1,7 @@
 """Tip-over stability of the mobile base (paper III.A): eq 20 margin, eq 21 displacement,
 eq 22-23 inertial disturbances. Pure JAX; every function broadcasts over leading batch axes.
 
-Conventions (DESIGN.md): x forward, y up, z lateral (= x cross y), gravity along -y. Moments
+Conventions (docs/design.md): x forward, y up, z lateral (= x cross y), gravity along -y. Moments
 and forces are normalised by g (moments in kg m, forces in kg-force); accelerations are in
 m/s^2 and are divided by `GRAVITY` where they become moments.
 

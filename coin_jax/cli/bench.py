@@ -1,4 +1,4 @@
-"""`coin-jax bench`: coin_jax against its peers on the same tasks, and the speed targets (issue 4).
+"""`coin-jax bench`: coin_jax against its peers on the same tasks, and the speed targets.
 
 Tasks (planar4 preset): targets on the R = 1.4 m circle, beta in [-20, 70] deg (the paper's
 case study), and random reachable targets, uniform over the annulus. The global reference is a
@@ -25,7 +25,7 @@ CIRCLE_RADIUS = 1.4
 
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
-    """Sizes of one bench run; FULL is the issue's, QUICK the CI smoke test's."""
+    """Sizes of one bench run; FULL the published figures', QUICK the CI smoke test's."""
 
     train_samples: int = 200       # training samples along the axis
     train_seeds: int = 1024        # multistart seeds per training sample
@@ -52,7 +52,7 @@ QUICK = BenchConfig(train_samples=40, train_seeds=128, batches=(1, 100, 10_000),
                     spatial_reference_tasks=4)
 
 
-def circle_targets(n: int) -> np.ndarray:
+def circlecheck_targets(n: int) -> np.ndarray:
     beta = np.deg2rad(np.linspace(-20.0, 70.0, n))
     return CIRCLE_RADIUS * np.stack([np.cos(beta), np.sin(beta)], -1)
 
@@ -82,13 +82,13 @@ def versions() -> dict:
 
 
 def _train(arm, samples, seeds, progress):
-    """The issue's training figure is along the paper's single axis."""
+    """The training figure is along the paper's single axis."""
     from ..planar import train
     return train(arm, n_samples=samples, n_seeds=seeds, progress=progress, n_rays=1)
 
 
 def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -> dict:
-    """Every figure of issue 4 as a JSON-ready dict (see the module docstring).
+    """Every figure as a JSON-ready dict (see the module docstring).
 
     With `devices` (a list of JAX devices) the batched solves are sharded over them
     (`sharding.coin_solve_sharded`); the single-task latency stays on one device.
@@ -124,7 +124,7 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -
                        "default_table": {"rays": int(len(np.atleast_1d(table.directions))),
                                          "seconds": time.perf_counter() - start}}
 
-    circle = circle_targets(config.circle_tasks)
+    circle = circlecheck_targets(config.circle_tasks)
     rand = random_targets(arm, config.random_tasks)
     tasks = np.concatenate([circle, rand])
     sets = {"circle": slice(0, len(circle)), "random": slice(len(circle), len(tasks))}
@@ -166,7 +166,7 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -
     p4["compile_s"] = p4["first_call_s"][str(largest)] - \
         p4["coin_us_per_task"][str(largest)] * largest * 1e-6
     p4["compile_batch"] = largest
-    circle_pool = circle_targets(largest)
+    circle_pool = circlecheck_targets(largest)
     p4["coin_us_per_task_circle"] = {str(largest): time_call(
         lambda t: batch_solve(table, t), circle_pool, repeats=config.repeats)[1] / largest * 1e6}
     p4["devices"] = 1 if devices is None else len(devices)
@@ -249,7 +249,7 @@ def _fmt(x, spec):
 
 
 def format_table(result: dict) -> str:
-    """The bench's figures against the issue's targets, as a Markdown table."""
+    """The bench's figures against the targets, as a Markdown table."""
     p4, tr = result["planar4"], result["training"]
     largest = p4["compile_batch"]
     rows = [("coin_jax, batch " + k, _fmt(v, ".3f") + " us/task", "<= 1 us (100k)"

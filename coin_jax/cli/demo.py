@@ -19,7 +19,7 @@ FULL = dict(samples=200, seeds=1024, targets=181, reference_seeds=2048)
 QUICK = dict(samples=60, seeds=256, targets=37, reference_seeds=512)
 
 
-def circle_targets(radius: float, betas_deg) -> np.ndarray:
+def circlecheck_targets(radius: float, betas_deg) -> np.ndarray:
     b = np.deg2rad(np.asarray(betas_deg, dtype=float))
     return np.stack([radius * np.cos(b), radius * np.sin(b)], -1)
 
@@ -38,7 +38,7 @@ def run_demo(arm: PlanarArm, out_dir: str | Path, quick: bool = False,
     train_s = time.perf_counter() - start
 
     betas = np.linspace(-20.0, 70.0, cfg["targets"])
-    targets = circle_targets(DEMO_RADIUS, betas)
+    targets = circlecheck_targets(DEMO_RADIUS, betas)
     log(f"multistart reference: {len(targets)} targets x {cfg['reference_seeds']} seeds ...")
     ms = lambda t: multistart_solve(arm, t, n_seeds=cfg["reference_seeds"], seed=1,  # noqa: E731
                                     progress=progress)

@@ -1,6 +1,6 @@
-"""Reference peers for the benchmark: what one would use instead of coin_jax (issue 4).
+"""Reference peers for the benchmark: what one would use instead of coin_jax.
 
-scipy SLSQP and IPOPT (through casadi, DESIGN.md fact 11) solve the same problem, eq 3:
+scipy SLSQP and IPOPT (through casadi, docs/design.md, fact 11) solve the same problem, eq 3:
 min eta(q) = sum A_i cos q_i s.t. FK(q) = P_d, with exact derivatives, one task at a time on
 the host. They are optional (`pip install coin_jax[peers]`) and imported only when called.
 Results come back as a NumPy `Solution` so `multistart.reaches_reference` grades them like

@@ -28,7 +28,7 @@ from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import PolyFit, evaluate_fit
 from ..core.solution import Solution, SolverOptions
 from .arm import PlanarArm
-from .multistart import _targets, multistart_solve, solve_candidates
+from .multistart import check_targets, multistart_solve, solve_candidates
 from .problem import multiplier_estimate
 from .training import TrainingTable
 
@@ -76,14 +76,14 @@ def paper_warm_start(arm: PlanarArm, fit: PolyFit, targets):
 
 
 @jax.jit(static_argnames=("n_candidates", "options"))
-def _coin_batch(arm, rays, targets, n_candidates, options):
+def coin_batch(arm, rays, targets, n_candidates, options):
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,
                            rays["extra_targets"], rays["extra_q"])
     return solve_candidates(arm, targets, q0, lam0, options)
 
 
 @jax.jit(static_argnames=("options",))
-def _paper_batch(arm, fit, targets, options):
+def paper_batch(arm, fit, targets, options):
     q0, lam0 = paper_warm_start(arm, fit, targets)
     return solve_candidates(arm, targets, q0, lam0, options)
 
@@ -94,34 +94,35 @@ def coin_solve(table: TrainingTable, targets, *, method: str = "coin",
     """Solve targets of shape (T, 2) (metres, arm base frame) in one jitted call."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-    targets = _targets(targets)
+    targets = check_targets(targets)
     if method == "paper":  # the paper's plain Newton iteration
         if table.arm.has_limits:
             raise ValueError("method 'paper': the paper's method has no joint limits (solve "
                              "without_limits(arm), or use method 'coin')")
-        return _paper_batch(table.arm, table.device["paper_fit"], targets,
+        return paper_batch(table.arm, table.device["paper_fit"], targets,
                             dataclasses.replace(options, inertia_correction=False))
-    _check_candidates(table, n_candidates)
-    return _coin_batch(table.arm, _rays(table), targets, n_candidates, options)
+    return coin_batch(table.arm, ray_arrays(table), targets,
+                      candidate_count(table, n_candidates), options)
 
 
-def _rays(table: TrainingTable) -> dict:
+def ray_arrays(table: TrainingTable) -> dict:
     return {k: table.device[k] for k in ("fits", "directions", "extra_targets", "extra_q")}
 
 
-def _check_candidates(table: TrainingTable, n_candidates: int) -> None:
-    n_rays = 2 * len(table.directions)
-    if not 1 <= n_candidates <= n_rays:
-        raise ValueError(f"n_candidates: expected 1..{n_rays} for this table, got {n_candidates}")
+def candidate_count(table: TrainingTable, n_candidates: int) -> int:
+    """The rays tried per target: n_candidates, at most the table's 2D rays (and mirrors)."""
+    if n_candidates < 1:
+        raise ValueError(f"n_candidates: expected >= 1, got {n_candidates}")
+    return min(n_candidates, 2 * len(table.directions))
 
 
 def candidate_starts(table: TrainingTable, targets, n_candidates: int = DEFAULT_CANDIDATES):
     """The default method's warm starts for targets (T, 2): q0 (T, C, n), lam0 (T, C, 2)
     (what `coin_solve` starts Newton from; peers in the benchmark start from them too)."""
-    _check_candidates(table, n_candidates)
-    rays = _rays(table)
-    return warm_starts(table.arm, rays["fits"], rays["directions"], _targets(targets),
-                       n_candidates, rays["extra_targets"], rays["extra_q"])
+    rays = ray_arrays(table)
+    return warm_starts(table.arm, rays["fits"], rays["directions"], check_targets(targets),
+                       candidate_count(table, n_candidates), rays["extra_targets"],
+                       rays["extra_q"])
 
 
 def solve_with_fallback(table: TrainingTable, targets, *, method: str = "coin",
@@ -134,7 +135,7 @@ def solve_with_fallback(table: TrainingTable, targets, *, method: str = "coin",
     `Solution` (NumPy arrays) and the `SolvePath` of every task. `solver` replaces `coin_solve`
     for the first pass (same signature; e.g. `sharding.coin_solve_sharded` with devices).
     """
-    targets = np.asarray(_targets(targets))
+    targets = np.asarray(check_targets(targets))
     sol = as_numpy((solver or coin_solve)(table, targets, method=method, options=options,
                                           n_candidates=n_candidates))
     path = retry_failures(sol, targets, lambda t: multistart_solve(

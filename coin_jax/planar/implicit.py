@@ -22,7 +22,7 @@ d eta*/d target = -lam*, and d eta*/d bound_j is the bound's multiplier (+nu_j f
 
 The derivatives are those of the local minimum the solver returned: valid where
 status == CONVERGED, and one-sided at radii where the global optimum changes family
-(DESIGN.md fact 2), where eta* is continuous but not differentiable. With limits they also
+(docs/design.md, fact 2), where eta* is continuous but not differentiable. With limits they also
 hold the active set fixed, so they need strict complementarity (nu_A > 0). The active set
 changes only through a weakly active limit (on its bound with nu_j = 0): there q* has a kink
 (the derivatives are those of the side whose active set the solver reported; `limits` calls a

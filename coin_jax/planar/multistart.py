@@ -56,16 +56,16 @@ def multistart_solve(arm: PlanarArm, targets, *, n_seeds: int = 1024, seed: int 
     seed. Every task uses the same seed stream, so a task's result does not depend on the
     batch it is in.
     """
-    targets = _targets(targets)
+    targets = check_targets(targets)
     if n_seeds < 1:
         raise ValueError(f"n_seeds: need at least 1, got {n_seeds}")
     key = jax.random.PRNGKey(seed)
-    return chunked(lambda t: _multistart_chunk(arm, t, key, n_seeds, options), targets, chunk,
+    return chunked(lambda t: multistart_chunk(arm, t, key, n_seeds, options), targets, chunk,
                    progress)
 
 
 @jax.jit(static_argnames=("n_seeds", "options"))
-def _multistart_chunk(arm, targets, key, n_seeds, options):
+def multistart_chunk(arm, targets, key, n_seeds, options):
     """Every seed of every target as one flat Newton batch, then the best per target."""
     q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(arm, targets, key, n_seeds)
     return solve_candidates(arm, targets, q0, None, options)
@@ -85,7 +85,7 @@ def solve_candidates(arm: PlanarArm, targets, q0, lam0, options: SolverOptions) 
     return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
 
 
-def _targets(targets):
+def check_targets(targets):
     targets = jnp.asarray(targets, dtype=jnp.result_type(float))
     if targets.ndim != 2 or targets.shape[1] != 2:
         raise ValueError(f"targets: expected shape (T, 2), got {targets.shape}")

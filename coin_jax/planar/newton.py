@@ -1,11 +1,11 @@
 """Newton iterations on the KKT system of eq 7, in one `lax.while_loop` per task.
 
 F(q, lam) = [grad_q L; h] = 0 with Jacobian [[D, J^T], [-J, 0]], D = diag(d2L/dq2), J = dFK/dq.
-Because D is diagonal the step needs only a 2x2 Schur complement (DESIGN.md fact 6):
+Because D is diagonal the step needs only a 2x2 Schur complement (docs/design.md, fact 6):
     S dlam = -(h + J D^-1 g),  dq = -D^-1 (g + J^T dlam),  S = J D^-1 J^T.
 Every quantity of eq 2-7 depends on q only through the link directions (cos q_i, sin q_i), so
 the loop carries those unit vectors instead of q and rotates them by the step with the Cayley
-retraction below: no transcendental function inside the loop (DESIGN.md fact 6).
+retraction below: no transcendental function inside the loop (docs/design.md, fact 6).
 Failures are data (`Status`), never exceptions: the functions are safe under jit and vmap.
 """
 

@@ -3,7 +3,7 @@
 min_q eta(q)  s.t.  h(q) = P_d - FK(q) = 0,   L(q, lam) = eta(q) - lam^T h(q).
 
 In absolute angles every link enters only through its own angle, so the Hessian of L in q is
-diagonal (DESIGN.md fact 6); `lagrangian_derivatives` returns it in closed form. The generic
+diagonal (docs/design.md, fact 6); `lagrangian_derivatives` returns it in closed form. The generic
 `lagrangian` is what autodiff-based checks (audits, tests) differentiate.
 """
 

@@ -29,11 +29,12 @@ import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from ..core.batching import chunked
 from ..core.solution import MULTISTART_OPTIONS, Solution, SolverOptions
 from .arm import PlanarArm
-from .coin import (DEFAULT_CANDIDATES, METHODS, _check_candidates, _coin_batch, _paper_batch,
-                   _rays)
-from .multistart import _multistart_chunk
+from .coin import (DEFAULT_CANDIDATES, METHODS, candidate_count, coin_batch, paper_batch,
+                   ray_arrays)
+from .multistart import multistart_chunk
 from .training import TrainingTable
 
 AXIS = "tasks"
@@ -96,8 +97,8 @@ def _per_shard(local, mesh: Mesh):
 def _coin_sharded(targets, arm, rays, mesh, method, n_candidates, options):
     def local(targets, arm, rays):
         if method == "paper":
-            return _paper_batch(arm, rays, targets, options)
-        return _coin_batch(arm, rays, targets, n_candidates, options)
+            return paper_batch(arm, rays, targets, options)
+        return coin_batch(arm, rays, targets, n_candidates, options)
     return _per_shard(local, mesh)(targets, arm, rays)
 
 
@@ -116,8 +117,8 @@ def coin_solve_sharded(table: TrainingTable, targets, *, method: str = "coin",
         rays = table.device["paper_fit"]
         options = dataclasses.replace(options, inertia_correction=False)
     else:
-        _check_candidates(table, n_candidates)
-        rays = _rays(table)
+        n_candidates = candidate_count(table, n_candidates)
+        rays = ray_arrays(table)
     size = -(-max(len(targets), 1) // mesh.size) * mesh.size
     sol = _coin_sharded(_shard_tasks(mesh, targets, size), table.arm, rays, mesh, method,
                         n_candidates, options)
@@ -126,7 +127,7 @@ def coin_solve_sharded(table: TrainingTable, targets, *, method: str = "coin",
 
 @functools.partial(jax.jit, static_argnames=("mesh", "n_seeds", "options"))
 def _multistart_sharded(targets, arm, key, mesh, n_seeds, options):
-    local = functools.partial(_multistart_chunk, n_seeds=n_seeds, options=options)
+    local = functools.partial(multistart_chunk, n_seeds=n_seeds, options=options)
     return _per_shard(lambda t, a, k: local(a, t, k), mesh)(targets, arm, key)
 
 
@@ -138,12 +139,9 @@ def multistart_solve_sharded(arm: PlanarArm, targets, *, n_seeds: int = 1024, se
     targets = np.asarray(targets, dtype=jnp.result_type(float))
     mesh = task_mesh(devices)
     key = jax.random.PRNGKey(seed)
-    step = chunk * mesh.size
-    starts = range(0, len(targets), step)
-    if progress:
-        from tqdm import tqdm
-        starts = tqdm(starts, desc="multistart", unit="chunk", leave=False)
-    results = [_to_host(_multistart_sharded(_shard_tasks(mesh, targets[s:s + step], step), arm,
-                                            key, mesh, n_seeds, options), step)
-               for s in starts]
-    return Solution(*(np.concatenate(xs)[:len(targets)] for xs in zip(*results)))
+
+    def solve(part):
+        size = -(-len(part) // mesh.size) * mesh.size
+        return _to_host(_multistart_sharded(_shard_tasks(mesh, part, size), arm, key, mesh,
+                                            n_seeds, options), len(part))
+    return Solution(*chunked(solve, targets, chunk * mesh.size, progress))

@@ -1,6 +1,6 @@
 """Spatial serial chains of revolute joints (paper II.F, Fig 7): the model and its validation.
 
-Frames (DESIGN.md): x forward, y up, z lateral, gravity along -y; eta is normalised by g.
+Frames (docs/design.md): x forward, y up, z lateral, gravity along -y; eta is normalised by g.
 Joint i sits at `origin_xyz[i]` in the frame of joint i-1 (the base frame for i = 0), its
 frame is turned by `origin_rot[i]` and then by the joint angle q_i about `axes[i]` (a unit
 vector in its own frame); link i (mass, COM, inertia) is fixed to joint i's moved frame and
@@ -137,7 +137,7 @@ def _array(field, value, shape):
 
 def without_limits(chain: SpatialChain) -> SpatialChain:
     """The same chain with every joint unbounded: the solvers then ignore the joint limits
-    (issue 8), e.g. to measure what the limits cost."""
+    e.g. to measure what the limits cost."""
     unbounded = jnp.array([-jnp.inf, jnp.inf], chain.joint_limits.dtype)
     return dataclasses.replace(chain, joint_limits=jnp.broadcast_to(unbounded,
                                                                     chain.joint_limits.shape))

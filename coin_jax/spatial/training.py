@@ -148,7 +148,7 @@ def _newton_rays(chain, targets, q0, lam0, options):
 
 def _continue_rays(chain, targets, found, q, lam, eta):
     """Continuation along every ray at once (each sample warm-started from the ray's previous
-    found one): it keeps the branch wherever it reaches the multistart optimum (DESIGN.md
+    found one): it keeps the branch wherever it reaches the multistart optimum (docs/design.md
     fact 1); angles are unwrapped along each ray. Arrays (K, S, ...), updated copies."""
     q, lam, eta = q.copy(), lam.copy(), eta.copy()
     free = ~np.any(np.isfinite(np.asarray(chain.joint_limits)), axis=1)  # (n,) unbounded joints

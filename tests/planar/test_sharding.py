@@ -59,6 +59,7 @@ def eight_devices(planar4_table, tmp_path_factory):
         return dict(data)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["coin", "paper", "multistart"])
 def test_sharded_equals_single_device(eight_devices, name):
     get = lambda kind, field: eight_devices[f"{name}.{kind}.{field}"]  # noqa: E731

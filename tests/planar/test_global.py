@@ -1,4 +1,4 @@
-"""Global convergence beyond the paper (issue 5): rays, fallback, online table updates."""
+"""Global convergence beyond the paper: rays, fallback, online table updates."""
 
 import numpy as np
 

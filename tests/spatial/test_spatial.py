@@ -1,4 +1,4 @@
-"""Spatial chains, the dense KKT Newton, spatial COIN and tracking (issue 6)."""
+"""Spatial chains, the dense KKT Newton, spatial COIN and tracking."""
 
 import dataclasses
 
@@ -175,6 +175,7 @@ def test_coin_matches_multistart_and_reports_failures(arm11, table11):
     assert np.all(reaches_reference(ours, ref, REFERENCE_TOL))
 
 
+@pytest.mark.slow
 def test_tracking_modes_satisfy_the_constraints(arm11, table11):
     points = tracking.trefoil(N_TARGETS, table11.centre, 1.4, 0.12)
     for mode in tracking.MODES:

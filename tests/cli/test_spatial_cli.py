@@ -1,4 +1,4 @@
-"""The coin-jax command with spatial arms (issue 6): train -> solve round trips for a preset and
+"""The coin-jax command with spatial arms: train -> solve round trips for a preset and
 a URDF, the spatial table file, `track --table` with its animation, and one-line errors that
 leave no output behind.
 
@@ -171,7 +171,7 @@ def test_urdf_train_solve_matches_the_preset(work, urdf_file, tasks, solved, cap
     assert code == 2 and "differs" in err and not (work / "no.csv").exists()
 
 
-@pytest.mark.parametrize("gif", [True, False])
+@pytest.mark.parametrize("gif", [pytest.param(True, marks=pytest.mark.slow), False])
 def test_track_with_table_writes_csv_and_animation(work, table, monkeypatch, capsys, gif):
     from matplotlib import animation
     if not gif:  # the PNG strip when no GIF writer is available

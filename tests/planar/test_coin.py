@@ -43,7 +43,7 @@ def test_front_domain_never_worse_than_multistart(name, planar4_table):
 
 def test_paper_mode_is_the_single_axis_method_and_loses_off_axis(planar4_table):
     """Paper mode reaches the optimum near the axis but not everywhere on the circle: the
-    comparison that motivates the default method (DESIGN.md fact 3)."""
+    comparison that motivates the default method (docs/design.md, fact 3)."""
     targets = circle_targets(1.4, 91)
     reference = multistart_solve(planar4_table.arm, targets, n_seeds=REFERENCE_SEEDS, seed=1)
     paper = reaches_reference(coin_solve(planar4_table, targets, method="paper"), reference, ETA_TOL)
@@ -52,12 +52,13 @@ def test_paper_mode_is_the_single_axis_method_and_loses_off_axis(planar4_table):
     assert not paper.all()
 
 
+@pytest.mark.slow
 def test_random_arms_reach_the_reference_above_a_floor():
-    """Fixed seeded sample: 6 random arms (3-5 links), 30 front-domain targets each.
+    """Fixed seeded sample: 6 random arms (3-5 links), 30 front-domain targets each, graded
+    where the (independently seeded) reference converged.
 
-    Floor 0.95: measured 1.0 on this sample with the default 7 rays x 4 candidates
-    (2026-12-13); the floor leaves room for the multistart reference itself, which with
-    1024 seeds can miss on higher-n arms, rather than for COIN regressions of any size.
+    Measured 30 / 30 on every arm with the default 7 rays x 4 candidates (2026-12-16); the
+    floor of 29 / 30 per arm leaves one target for a reference that misses the optimum.
     """
     rng = np.random.default_rng(2026)
     rates = []
@@ -68,9 +69,10 @@ def test_random_arms_reach_the_reference_above_a_floor():
         table = train(arm, n_samples=60, n_seeds=256)
         targets = front_domain_targets(arm, 30, rng)
         reference = multistart_solve(arm, targets, n_seeds=REFERENCE_SEEDS, seed=1)
+        graded = reference.status == Status.CONVERGED
+        assert graded.all()  # measured: the reference converges on every target
         rates.append(reaches_reference(coin_solve(table, targets), reference, ETA_TOL).mean())
-    print("per-arm rates", rates)
-    assert np.mean(rates) >= 0.95, rates
+    assert min(rates) >= 29 / 30, rates
 
 
 def test_unreachable_and_nonfinite_targets_are_statuses_not_errors(planar4_table):

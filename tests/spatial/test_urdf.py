@@ -1,4 +1,4 @@
-"""URDF import (issue 6): a small hand-written URDF, its errors, and the Franka Panda."""
+"""URDF import: a small hand-written URDF, its errors, and the Franka Panda."""
 
 import numpy as np
 import pytest

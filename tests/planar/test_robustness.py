@@ -1,4 +1,4 @@
-"""Hardening (issue 9): edge-case targets and arms, and fuzzed file parsers."""
+"""Hardening: edge-case targets and arms, and fuzzed file parsers."""
 
 import json
 
@@ -70,7 +70,8 @@ def test_awkward_arms_keep_the_invariants(lengths, masses, coms):
     b = rng.uniform(-np.pi, np.pi, 32)
     targets = np.stack([r * np.cos(b), r * np.sin(b)], -1)
     status = check_solution(arm, targets, coin_solve(table, targets, n_candidates=2))
-    assert np.mean(status == Status.CONVERGED) > 0.5
+    # measured: 32 / 32 converged on every one of these arms (2026-12-16)
+    assert np.mean(status == Status.CONVERGED) >= 31 / 32
 
 
 FUZZ = settings(max_examples=150, deadline=None,

@@ -1,4 +1,8 @@
-"""Section III: eq 20 margin, eq 21 displacement, eq 22-23 inertial terms, closed loop."""
+"""Section III: eq 20 margin, eq 21 displacement, eq 22-23 inertial terms, closed loop, and
+the `coin-jax adapt` command."""
+
+import csv
+import json
 
 import jax
 import jax.numpy as jnp
@@ -155,3 +159,47 @@ def test_batch_of_scenarios_equals_single_runs(case_runs):
         want = summarize(simulate(case, one, q0, True))
         for g, w in zip(got, want):
             np.testing.assert_allclose(g[i], w, rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------ the `coin-jax adapt` command
+def _adapt(argv, capsys):
+    from coin_jax.cli import main
+    code = main(["adapt", *map(str, argv)])
+    return code, *capsys.readouterr()
+
+
+@pytest.mark.parametrize("scenario, fragment", [
+    ({"load_mass": 30, "wheels": 4}, "unknown keys ['wheels']"),
+    ({"load_mass": -1}, "load_mass: must be non-negative"),
+    ({"pivot": [0.1]}, "pivot: expected [x, y] in metres"),
+    ({"duration": 0.01}, "duration: needs at least 3 periods"),
+    ({"arm": "spatial11"}, "takes a planar arm"),
+])
+def test_adapt_scenario_errors_name_the_file_and_field(tmp_path, capsys, scenario, fragment):
+    path = tmp_path / "scenario.json"
+    path.write_text(json.dumps(scenario))
+    out = tmp_path / "out"
+    code, _, err = _adapt(["--scenario", path, "--scenarios", 2, "--out", out], capsys)
+    assert code == 2 and err.startswith(f"coin-jax adapt: error: {path}") and fragment in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+@pytest.mark.slow
+def test_adapt_writes_summary_timeseries_and_figures(tmp_path, capsys, case_runs):
+    """The case study through the CLI: the same outcome as the library run, every sample in
+    timeseries.csv, the figures written."""
+    case, scenario, _, adapted, _ = case_runs
+    out = tmp_path / "out"
+    code, stdout, _ = _adapt(["--scenarios", 4, "--out", out], capsys)
+    assert code == 0 and "adaptive" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary["adapted"]["tipped_over"] and summary["baseline"]["tipped_over"]
+    assert summary["adapted"]["total_displacement_m"] == pytest.approx(
+        float(summarize(adapted).travel), abs=1e-9)
+    assert summary["sweep"]["scenarios"] == 4
+    rows = list(csv.DictReader((out / "timeseries.csv").open()))
+    assert len(rows) == case.steps and rows[0].keys() >= {"t", "load", "margin",
+                                                           "margin_baseline", "base_x"}
+    assert {r["status"] for r in rows} == {"converged"}
+    for name in ("adaptive_snapshots.png", "adaptive_timeseries.png", "adaptive_sweep.png"):
+        assert (out / name).stat().st_size > 0

@@ -32,7 +32,7 @@ def test_x_axis_history_is_one_continuous_branch_except_at_jumps(planar4_table):
 
 
 def test_the_lambda_jump_is_detected_where_the_multipliers_jump(planar4_table):
-    """DESIGN.md fact 2: lam_1 jumps near x = 0.70 m on this arm. The detector must put a
+    """docs/design.md, fact 2: lam_1 jumps near x = 0.70 m on this arm. The detector must put a
     break at the sample with the largest multiplier change (found from the data here)."""
     t = planar4_table
     dlam = np.abs(np.diff(t.lam[0, :, 0]))

@@ -21,7 +21,8 @@ TINY = BenchConfig(train_samples=16, train_seeds=64, batches=(1, 100), circle_ta
                    spatial_grid=(3, 4), spatial_tasks=8, spatial_reference_tasks=2)
 
 
-def test_bench_writes_every_key_of_the_issue(tmp_path):
+@pytest.mark.slow
+def test_bench_writes_every_key(tmp_path):
     result = run_bench(TINY, progress=False)
     result = json.loads(json.dumps(result))  # JSON-ready
     assert {"date", "machine", "versions", "planar4", "training", "spatial11"} <= result.keys()

@@ -57,7 +57,7 @@ def test_hessian_matches_jacrev_finite_differences_and_closed_form(seed, n):
                     / (4 * FD_STEP ** 2) for j in range(n)] for i in range(n)])
     np.testing.assert_allclose(hess, fd, atol=FD_ATOL)
 
-    # absolute angles: the Hessian of L is diagonal (DESIGN.md fact 6) with the solver's entries
+    # absolute angles: the Hessian of L is diagonal (docs/design.md, fact 6) with the solver's entries
     _, diag = lagrangian_derivatives(arm, jnp.cos(q), jnp.sin(q), lam)
     np.testing.assert_allclose(hess, np.diag(diag), rtol=AD_RTOL, atol=AD_RTOL * np.abs(diag).max())
 

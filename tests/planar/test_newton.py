@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from coin_jax import (PlanarArm, SolverOptions, Status, constraint, feasible_seeds, kkt_residual,
                       multiplier_estimate, multistart_solve, newton_solve, preset)
 
-CONSTRAINT_TOL = 1e-9  # m: the bound on |h| for every converged result
+CONSTRAINT_TOL = 1e-9  # m: the documented bound on |h| for every converged result
 solve_batch = jax.jit(jax.vmap(newton_solve, (None, 0, 0, 0, None)), static_argnums=4)
 
 

@@ -1,4 +1,4 @@
-"""Joint limits on spatial chains (issue 8, gap 1): the interior point of spatial/newton.py
+"""Joint limits on spatial chains: the interior point of spatial/newton.py
 against scipy SLSQP, a limit that cuts off the unconstrained optimum, unbounded chains
 unchanged, the Franka Panda within its limits.
 

@@ -179,3 +179,98 @@ def test_arm_with_joint_limits_is_solved_within_them(tmp_path, capsys):
     code, _, err = run(["solve", "--arm", arm, "--tasks", tasks, "--out", out, "--method",
                         "paper", "--samples", 24, "--seeds", 48], capsys)
     assert code == 2 and "--ignore-limits" in err
+
+
+# ------------------------------------------------------------------ paths the issue list named
+def test_solve_method_multistart_reaches_at_least_coins_optimum(tmp_path, table_file, capsys):
+    """--method multistart is the global reference itself: on the same rows it converges, meets
+    the constraint, and is never worse than COIN by more than the grading tolerance."""
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n0.9,-0.2\n-0.4,1.1\n")
+    outs = {}
+    for method in ("coin", "multistart"):
+        outs[method] = tmp_path / f"{method}.csv"
+        code, stdout, _ = run(["solve", "--arm", "planar4", "--tasks", tasks, "--out",
+                               outs[method], "--table", table_file, "--method", method,
+                               "--seeds", 256], capsys)
+        assert code == 0 and f"with {method}: 3 converged" in stdout
+    coin, ms = (list(csv.DictReader(outs[m].open())) for m in ("coin", "multistart"))
+    l = np.array([0.5, 0.5, 0.4, 0.3])
+    for ours, ref in zip(coin, ms):
+        q = np.array([float(ref[f"q{i}"]) for i in range(1, 5)])
+        np.testing.assert_allclose([l @ np.cos(q), l @ np.sin(q)],
+                                   [float(ref["px"]), float(ref["py"])], atol=1e-9)
+        assert float(ref["eta"]) <= float(ours["eta"]) + 1e-6
+
+
+def test_update_table_remembers_the_fallbacks_answers(tmp_path, planar4_table, capsys):
+    """A table whose fits are useless (every warm start the stretched arm: singular) needs the
+    fallback on every target; `solve --update-table` stores what it found in the file, and the
+    same query then needs no fallback (its extra samples warm-start it)."""
+    import dataclasses
+
+    from coin_jax import PolyFit, TrainingTable
+    fits = planar4_table.fits
+    useless = dataclasses.replace(planar4_table, fits=PolyFit(
+        fits.breaks, fits.center, fits.halfwidth, np.zeros_like(fits.coeffs), fits.residual))
+    path = tmp_path / "useless.npz"
+    useless.save(path)
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n-0.4,1.1\n0.6,-0.7\n")
+    argv = ["solve", "--table", path, "--tasks", tasks, "--out", tmp_path / "o.csv",
+            "--update-table"]
+    code, stdout, _ = run(argv, capsys)
+    assert code == 0 and "3 converged; 3 needed the multistart fallback, added to" in stdout
+    assert len(TrainingTable.load(path).extra_targets) == 3
+    code, stdout, _ = run(argv, capsys)
+    assert code == 0 and "3 converged; 0 needed the multistart fallback" in stdout
+
+
+def test_out_csv_keeps_limited_joint_angles_as_solved(tmp_path):
+    """A joint limited to [0, 4] rad at 3.5 rad is written as 3.5, not wrapped to -2.78; an
+    unlimited joint at 3.5 rad is wrapped."""
+    import io
+
+    from coin_jax import PlanarArm, Solution
+    from coin_jax.cli.tasks import write_rows
+    arm = PlanarArm.create([0.5, 0.5, 0.4, 0.3], [4, 3, 2, 1],
+                           joint_limits=[[-np.inf, np.inf], [0.0, 4.0], [-np.inf, np.inf],
+                                         [-np.inf, np.inf]])
+    theta = np.array([[0.1, 3.5, 3.5, 0.2]])
+    sol = Solution(np.cumsum(theta, 1), np.zeros((1, 2)), np.zeros(1), np.zeros(1, int),
+                   np.zeros(1, int), np.zeros(1))
+    f = io.StringIO()
+    write_rows(f, np.zeros((1, 2)), sol, arm)
+    written = np.array([float(v) for v in f.getvalue().strip().split(",")[-4:]])
+    np.testing.assert_allclose(written, [0.1, 3.5, 3.5 - 2 * np.pi, 0.2], atol=1e-12)
+
+
+def test_ignore_limits_trains_and_loads_an_unlimited_table(tmp_path, capsys):
+    arm = write(tmp_path / "arm.json", json.dumps(
+        {"kind": "planar", "name": "limited", "link_lengths": [0.5, 0.5, 0.4, 0.3],
+         "link_masses": [4, 3, 2, 1], "joint_limits": [[-2.2, 2.2]] * 4}))
+    table = tmp_path / "free.npz"
+    code, stdout, _ = run(["train", "--arm", arm, "--ignore-limits", "--samples", 24, "--seeds",
+                           48, "--out", table], capsys)
+    assert code == 0 and "within its joint limits" not in stdout
+    from coin_jax import TrainingTable
+    assert not TrainingTable.load(table).arm.has_limits
+    tasks = write(tmp_path / "tasks.csv", "px,py\n1.0,0.3\n")
+    code, _, err = run(["solve", "--arm", arm, "--table", table, "--tasks", tasks, "--out",
+                        tmp_path / "o.csv"], capsys)
+    assert code == 2 and "joint_limits differs" in err and not (tmp_path / "o.csv").exists()
+    for extra in (["--arm", arm, "--ignore-limits"], []):
+        code, _, err = run(["solve", "--table", table, "--tasks", tasks, "--out",
+                            tmp_path / "o.csv", *extra], capsys)
+        assert code == 0, err
+
+
+def test_internal_errors_are_not_reported_as_bad_input(monkeypatch, capsys):
+    """Only ValueError (bad input) becomes a one-line error with exit 2; anything else (out of
+    memory, an XLA failure) surfaces as itself, with its traceback."""
+    from coin_jax.cli import presets
+
+    def broken(args):
+        raise RuntimeError("XLA failure")
+    monkeypatch.setattr(presets, "run", broken)
+    with pytest.raises(RuntimeError, match="XLA failure"):
+        main(["presets"])
+    assert "error:" not in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Global spatial COIN (issue 5): rays over the sphere, fallback, online table updates."""
+"""Global spatial COIN: rays over the sphere, fallback, online table updates."""
 
 import jax
 import jax.numpy as jnp
@@ -64,6 +64,7 @@ def test_sphere_directions_start_on_the_x_axis_and_cover_the_sphere():
         sp.sphere_directions(4, 8)
 
 
+@pytest.mark.slow
 def test_multi_ray_training_reproduces_the_one_ray_samples_on_ray_0(table, one_ray, workspace):
     assert len(table.directions) > 1 and len(one_ray.directions) == 1
     np.testing.assert_allclose(table.directions[0], [1.0, 0.0, 0.0])
@@ -104,6 +105,7 @@ def test_targets_that_defeat_the_one_ray_warm_start_are_solved_by_the_default(ta
     assert np.all(default[defeated])
 
 
+@pytest.mark.slow
 def test_fallback_is_recorded_and_the_updated_table_needs_it_no_more(one_ray, workspace):
     """The one-ray table fails off-axis; the fallback's answers, stored as extra samples,
     warm-start the same queries directly. Unreachable and non-finite targets are not retried."""

@@ -15,34 +15,21 @@ import time
 
 import jax
 import numpy as np
-from scipy.optimize import minimize
 
 jax.config.update("jax_enable_x64", True)
 
 import coin_jax as cj  # noqa: E402
+from coin_jax import Status  # noqa: E402
+from coin_jax.cli.peers import peer_solve  # noqa: E402
 
-ETA_TOL = 1e-7          # kg m
-FEASIBILITY_TOL = 1e-9  # m, rad
+ETA_TOL = 1e-7  # kg m
 
 
 def slsqp_best(arm, target, starts):
-    """SLSQP with the limits as linear inequalities on theta = D q: the lowest eta over the
-    starts among feasible successful runs (inf if none)."""
-    l, a = np.asarray(arm.link_lengths), np.asarray(cj.moment_coefficients(arm))
-    lim, n = np.asarray(arm.joint_limits), arm.n
-    diff = np.eye(n) - np.eye(n, k=-1)
-    keep = np.isfinite(np.concatenate([lim[:, 0], lim[:, 1]]))
-    g_mat, b = np.concatenate([diff, -diff])[keep], np.concatenate([lim[:, 0], -lim[:, 1]])[keep]
-    cons = [{"type": "eq", "fun": lambda q: np.array([l @ np.cos(q), l @ np.sin(q)]) - target},
-            {"type": "ineq", "fun": lambda q: g_mat @ q - b}]
-    best = np.inf
-    for q0 in starts:
-        r = minimize(lambda q: a @ np.cos(q), q0, jac=lambda q: -a * np.sin(q), method="SLSQP",
-                     constraints=cons, options={"maxiter": 300, "ftol": 1e-14})
-        gap = np.max(np.abs(np.array([l @ np.cos(r.x), l @ np.sin(r.x)]) - target))
-        if r.success and gap <= FEASIBILITY_TOL and np.all(g_mat @ r.x - b >= -FEASIBILITY_TOL):
-            best = min(best, float(r.fun))
-    return best
+    """scipy SLSQP within the limits (`cli.peers`): the lowest eta over the starts among
+    feasible successful runs (inf if none)."""
+    sol, _ = peer_solve("slsqp", arm, np.asarray(target)[None], np.asarray(starts)[None])
+    return float(sol.eta[0]) if sol.status[0] == Status.CONVERGED else np.inf
 
 
 def accuracy(rng):

@@ -2,9 +2,11 @@
 
 scipy SLSQP and IPOPT (through casadi, docs/design.md, fact 11) solve the same problem, eq 3:
 min eta(q) = sum A_i cos q_i s.t. FK(q) = P_d, with exact derivatives, one task at a time on
-the host. They are optional (`pip install coin_jax[peers]`) and imported only when called.
+the host; SLSQP also within the arm's joint limits (linear inequalities on theta = D q), the
+independent reference of the limited solvers' tests. They are optional (`pip install coin_jax[peers]`) and imported only when called.
 Results come back as a NumPy `Solution` so `multistart.reaches_reference` grades them like
-coin_jax: a task counts as CONVERGED when the solver reports success and |h| <= FEASIBILITY_TOL.
+coin_jax: a task counts as CONVERGED when the solver reports success, |h| <= FEASIBILITY_TOL and
+no joint is beyond a limit by more than FEASIBILITY_TOL.
 """
 
 from __future__ import annotations
@@ -24,18 +26,29 @@ def _arrays(arm: PlanarArm):
     return np.asarray(arm.link_lengths, float), np.asarray(moment_coefficients(arm), float)
 
 
+def _limit_rows(arm: PlanarArm):
+    """G, b of the finite limits as G q - b >= 0 (theta - lo and hi - theta, theta = D q)."""
+    lim, n = np.asarray(arm.joint_limits, float), arm.n
+    diff = np.eye(n) - np.eye(n, k=-1)
+    keep = np.isfinite(np.concatenate([lim[:, 0], lim[:, 1]]))
+    return np.concatenate([diff, -diff])[keep], np.concatenate([lim[:, 0], -lim[:, 1]])[keep]
+
+
 def _slsqp(arm: PlanarArm):
-    """One SLSQP run from q0 to target: (q, converged, iterations)."""
+    """One SLSQP run from q0 to target, within the joint limits: (q, converged, iterations)."""
     from scipy.optimize import minimize
 
     l, a = _arrays(arm)
+    g_mat, b = _limit_rows(arm)
+    limits = [{"type": "ineq", "fun": lambda q: g_mat @ q - b, "jac": lambda q: g_mat}] \
+        if len(b) else []
 
     def run(target, q0):
         cons = {"type": "eq",
                 "fun": lambda q: np.array([l @ np.cos(q) - target[0], l @ np.sin(q) - target[1]]),
                 "jac": lambda q: np.stack([-l * np.sin(q), l * np.cos(q)])}
         r = minimize(lambda q: a @ np.cos(q), q0, jac=lambda q: -a * np.sin(q), method="SLSQP",
-                     constraints=[cons], options={"maxiter": 200, "ftol": 1e-12})
+                     constraints=[cons, *limits], options={"maxiter": 300, "ftol": 1e-14})
         return r.x, bool(r.success), int(r.nit)
     return run
 
@@ -70,8 +83,11 @@ def peer_solve(peer: str, arm: PlanarArm, targets, starts, progress: bool = Fals
     """
     if peer not in PEERS:
         raise ValueError(f"peer: expected one of {PEERS}, got {peer!r}")
+    if peer == "ipopt" and arm.has_limits:
+        raise ValueError("peer 'ipopt': joint limits are not passed to IPOPT here; use 'slsqp'")
     run = {"slsqp": _slsqp, "ipopt": _ipopt}[peer](arm)
     l, a = _arrays(arm)
+    g_mat, b = _limit_rows(arm)
     targets, starts = np.asarray(targets, float), np.asarray(starts, float)
     n_tasks = len(targets)
     q = np.zeros((n_tasks, arm.n))
@@ -88,11 +104,12 @@ def peer_solve(peer: str, arm: PlanarArm, targets, starts, progress: bool = Fals
         seconds[t] = time.perf_counter() - start
         for x, ok, nit in answers:
             gap = np.max(np.abs(targets[t] - [l @ np.cos(x), l @ np.sin(x)]))
-            ok = ok and gap <= FEASIBILITY_TOL
+            ok = ok and gap <= FEASIBILITY_TOL and np.all(g_mat @ x - b >= -FEASIBILITY_TOL)
             value = float(a @ np.cos(x))
             if (ok and (status[t] != Status.CONVERGED or value < eta[t])) or \
                     (status[t] != Status.CONVERGED and gap < res[t]):
                 q[t], eta[t], res[t], iterations[t] = x, value, gap, nit
                 status[t] = Status.CONVERGED if ok else Status.MAX_ITER
-    wrapped = (q + np.pi) % (2 * np.pi) - np.pi  # peers return angles off by 2 pi (fact 11)
+    # peers return angles off by 2 pi (fact 11); within limits they are kept as solved
+    wrapped = q if arm.has_limits else (q + np.pi) % (2 * np.pi) - np.pi
     return Solution(wrapped, np.full((n_tasks, 2), np.nan), eta, status, iterations, res), seconds

@@ -6,12 +6,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
 from coin_jax import (PlanarArm, SolverOptions, Status, absolute_to_relative, active_limits,
-                      coin_solve, feasible_seeds, moment_coefficients, multiplier_estimate,
+                      coin_solve, feasible_seeds, multiplier_estimate,
                       multistart_solve, newton_solve, newton_solve_batch, preset, train,
                       wrap_angle)
+from coin_jax.cli.peers import peer_solve
 from coin_jax.planar import project_into_limits
 from coin_jax.planar.limits import limited_kernel
 
@@ -32,25 +32,10 @@ def random_targets(arm, rng, count):
 
 
 def slsqp_best(arm, target, starts):
-    """scipy SLSQP with the limits as linear inequalities on theta = D q; the lowest eta over
-    the starts among feasible successful runs (inf if none)."""
-    l, a = np.asarray(arm.link_lengths), np.asarray(moment_coefficients(arm))
-    lim = np.asarray(arm.joint_limits)
-    n = arm.n
-    diff = np.eye(n) - np.eye(n, k=-1)
-    keep = np.isfinite(np.concatenate([lim[:, 0], lim[:, 1]]))
-    g_mat, b = np.concatenate([diff, -diff])[keep], np.concatenate([lim[:, 0], -lim[:, 1]])[keep]
-    cons = [{"type": "eq", "fun": lambda q: np.array([l @ np.cos(q), l @ np.sin(q)]) - target,
-             "jac": lambda q: np.stack([-l * np.sin(q), l * np.cos(q)])},
-            {"type": "ineq", "fun": lambda q: g_mat @ q - b, "jac": lambda q: g_mat}]
-    best = np.inf
-    for q0 in starts:
-        r = minimize(lambda q: a @ np.cos(q), q0, jac=lambda q: -a * np.sin(q), method="SLSQP",
-                     constraints=cons, options={"maxiter": 300, "ftol": 1e-14})
-        gap = np.max(np.abs(np.array([l @ np.cos(r.x), l @ np.sin(r.x)]) - target))
-        if r.success and gap <= FEASIBILITY_TOL and np.all(g_mat @ r.x - b >= -FEASIBILITY_TOL):
-            best = min(best, float(r.fun))
-    return best
+    """scipy SLSQP within the limits (`cli.peers`): the lowest eta over the starts among
+    feasible successful runs (inf if none)."""
+    sol, _ = peer_solve("slsqp", arm, np.asarray(target)[None], np.asarray(starts)[None])
+    return float(sol.eta[0]) if sol.status[0] == Status.CONVERGED else np.inf
 
 
 def task(sol, t):

@@ -67,7 +67,12 @@ def coin_within_limits():
     on_limit = np.asarray(cj.active_limits(arm, sol.q)).any((1, 2))
     print(f"COIN, 1000 targets: {run_s * 1e6 / 1000:.0f} us/task, {converged.mean():.1%} converged, "
           f"median {np.median(sol.iterations):g} iterations, {on_limit[converged].mean():.0%} end "
-          "on a limit")
+          f"on a limit; statuses {np.bincount(np.asarray(sol.status), minlength=6).tolist()}, "
+          f"the others at {np.round(np.linalg.norm(targets[~converged], axis=1) / arm.reach, 2)}"
+          " of the reach")
+    merged, path = cj.solve_with_fallback(table, targets)
+    print(f"with the fallback: {np.mean(merged.status == cj.Status.CONVERGED):.1%} converged, "
+          f"{np.sum(path == cj.SolvePath.FALLBACK)} by its multistart")
     ref = cj.multistart_solve(arm, targets[:200], n_seeds=256, seed=1)
     found = ref.status == cj.Status.CONVERGED
     reached = cj.reaches_reference(cj.Solution(*(np.asarray(x)[:200] for x in sol)), ref,

@@ -42,7 +42,7 @@ def run_demo(arm: PlanarArm, out_dir: str | Path, quick: bool = False,
     log(f"multistart reference: {len(targets)} targets x {cfg['reference_seeds']} seeds ...")
     ms = lambda t: multistart_solve(arm, t, n_seeds=cfg["reference_seeds"], seed=1,  # noqa: E731
                                     progress=progress)
-    ms(targets[:1])  # compile apart from the timing
+    ms(targets[:64])  # compile the chunk shape apart from the timing
     start = time.perf_counter()
     reference = ms(targets)
     ms_us = (time.perf_counter() - start) / len(targets) * 1e6

@@ -56,9 +56,11 @@ class SolverOptions:
         that the step descends; near a strict minimum the inertia is right and the exact
         Newton step is taken. Plain Newton (False) is the paper's method and converges to any
         KKT point, saddles included (docs/design.md); `coin_solve(method="paper")` uses it.
-    mu0, margin: the interior point used wherever the arm has joint limits: the initial
-        barrier parameter (relative to the moment scale), and how far starts are moved inside
-        their limits, at least min(margin, (hi - lo) / 4) rad.
+    mu0, margin, barrier_max_iter: the interior point used wherever a planar arm has joint
+        limits: the initial barrier parameter (relative to the moment scale), how far starts
+        are moved inside their limits (at least min(margin, (hi - lo) / 4) rad), and its
+        iteration cap (the barrier path needs more steps than plain Newton: planar4 within
+        +-2.2 rad converges on 97.8 % of 1,000 targets in 30 iterations, 99.5 % in 80).
     """
 
     tol: float = 1e-10
@@ -67,6 +69,7 @@ class SolverOptions:
     inertia_correction: bool = True
     mu0: float = 1e-2
     margin: float = 1e-2
+    barrier_max_iter: int = 80
 
 
 MULTISTART_OPTIONS = SolverOptions(tol=1e-10, max_iter=60, max_step=0.5)

@@ -282,4 +282,4 @@ def limited_kernel(arm: PlanarArm, options: SolverOptions) -> Kernel:
                   lambda st, cap: _running(st, options, cap),
                   lambda t, st, cap: _iterate(arm, t, st, options, cap),
                   lambda t, q0, lam0, st: _finish(arm, t, q0, lam0, st, options),
-                  options.max_iter)
+                  options.barrier_max_iter)

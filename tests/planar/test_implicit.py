@@ -111,7 +111,7 @@ def test_coin_solve_differentiable_matches_coin_solve_and_jits(planar4_table):
 
 
 # ----------------------------------------------------------------------------- joint limits
-LIMITED = SolverOptions(tol=1e-13, max_iter=80)  # tight limited optima for the FDs
+LIMITED = SolverOptions(tol=1e-13)  # tight limited optima for the finite differences
 LIMIT_OFFSET = (0.2, 1.0)  # rad: joint 2's limits, above its unconstrained optimal angle
 WRONG_BY = 1e-2  # the unaugmented IFT misses the finite differences by more than this
 

@@ -67,7 +67,7 @@ def test_interior_point_without_limits_is_plain_newton():
     q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(
         arm, targets, jax.random.PRNGKey(1), 1)[:, 0]
     lam0 = multiplier_estimate(arm, q0)
-    options = SolverOptions(max_iter=80)
+    options = SolverOptions(max_iter=80)  # the interior point's cap, barrier_max_iter
     free = solve_batch(arm, targets, q0, lam0, options=options)
     limited = jax.jit(jax.vmap(limited_kernel(arm, options).solve))(targets, q0, lam0)
     np.testing.assert_array_equal(limited.status, free.status)

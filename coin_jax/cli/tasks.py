@@ -1,4 +1,4 @@
-"""Task and result files of the CLI: TASKS.csv in, OUT.csv out (formats in the README);
+"""Task and result files of the CLI: TASKS.csv in, OUT.csv out (docs/file_formats.md);
 planar targets are (px, py), spatial ones (px, py, pz).
 
 Both stream: tasks are read in chunks and results appended chunk by chunk to a temporary

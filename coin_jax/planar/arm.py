@@ -218,7 +218,7 @@ def save_arm(arm: PlanarArm, path: str | Path) -> None:
 
 
 # ----------------------------------------------------------------------------- presets
-# The paper gives no parameters for its arms; these are ours (README "Presets").
+# The paper gives no parameters for its arms; these are ours (docs/results.md).
 _PRESETS = {
     "planar3": dict(description="3-link arm, l=[0.6,0.5,0.4] m, M=[5,3,2] kg, COM mid-link",
                     link_lengths=[0.6, 0.5, 0.4], link_masses=[5.0, 3.0, 2.0]),

@@ -1,19 +1,28 @@
 """Newton on the spatial KKT system (eq 7) within the joint limits, and the multistart
 reference (II.E).
 
-The KKT matrix is dense ((n+3) x (n+3)): in relative angles the Hessian is not diagonal, so
-the planar O(n) Schur trick (DESIGN.md fact 6) does not apply.
+In relative angles the Hessian is not diagonal, so the planar O(n) Schur trick (docs/design.md,
+fact 6) does not apply; the step is solved in the null space of J instead (`_step`):
+J^T = Q [R; 0] by three Householder reflections (Q = [Y Z]), M = Q^T W Q, and
+    R^T p_y = h,   (Z^T W Z + s I) p_z = -Z^T (g + W Y p_y),   dq = Y p_y + Z p_z,
+    R dlam = -Y^T (g + (W + s I) dq),
+which is the dense [[W + s I, J^T], [J, 0]] [dq; dlam] = [-g; h] of eq 7, step for step (the
+same iterates, iteration counts and statuses as the dense LU solve; tests). A Cholesky of
+the reduced Hessian Z^T W Z is the inertia test; only where it fails is its smallest
+eigenvalue computed (`_min_eig`), for today's shift s = INERTIA_SHIFT moment_scale
+- 2 lam_min. The loop carries grad L, its Hessian, h and J, evaluated once per iteration.
+No SVD, eigendecomposition or LU on the path; J lost rank where R's diagonal collapses.
 
-Joint limits (issue 8): eq 3 with lo_i <= q_i <= hi_i wherever `chain.joint_limits` is finite.
+Joint limits: eq 3 with lo_i <= q_i <= hi_i wherever `chain.joint_limits` is finite.
 Spatial q are the joint angles themselves, so the slacks are c = [q - lo; hi - q] >= 0
-(G = [I; -I], where limits.py's planar G = [D; -D] acts on absolute angles). The method is limits.py's primal-dual interior point, in the same while_loop as
-the unlimited solve: the log barrier -mu sum log c_j is added to L of eq 7, and Newton on the
-perturbed KKT conditions
+(G = [I; -I], where planar/limits.py's G = [D; -D] acts on absolute angles). The method is
+the primal-dual interior point of core/interior.py, in the same while_loop as the unlimited solve: the
+log barrier -mu sum log c_j is added to L of eq 7, and Newton on the perturbed KKT conditions
     grad L - G^T z = 0,   h = 0,   z_j c_j = mu
-eliminates the bound multipliers z. What is left is the dense system of eq 7 with a diagonal
+eliminates the bound multipliers z. What is left is the system of eq 7 with a diagonal
 added to the Hessian:
     [[H + diag(z/c), J^T], [J, 0]] [dq; dlam] = [-(grad L - G^T mu/c); h],
-with the same inertia correction (DESIGN.md fact 5) and step cap. As in limits.py, mu falls
+with the same inertia correction (docs/design.md, fact 5) and step cap. As in planar/limits.py, mu falls
 superlinearly each time the barrier subproblem is solved to 10 mu, the fraction-to-boundary
 rule (tau = max(0.99, 1 - mu)) keeps c > 0 and z > 0, and z c stays within a factor 1e10 of mu.
 A warm start outside the limits (a rotated training posture may be) is first moved strictly
@@ -22,10 +31,29 @@ limits keep their start. Unset bounds are masked: their slack is 1 and their z, 
 and step bound are exactly 0 (or 1), so on a chain without a finite limit every iterate is the
 unlimited Newton iterate, bit for bit.
 
+Flat joints ("Real robots from URDF", item 1). A wrist that rolls about an axis through the
+tip and through its link's COM moves neither the tip nor eta: L does not depend on that joint
+at all, the reduced Hessian has an exact zero eigenvalue at every KKT point, and every
+posture of the joint is equally optimal. Such a joint is detected at the start: its Jacobian
+column is 0 to FLAT_TOL reach, and its Hessian column and gradient entry to FLAT_TOL
+moment_scale (`flat_joints`; FLAT_TOL is raised to FLAT_EPS float eps in float32). It is
+held at its start (moved inside its limits first), its limits are left out of the barrier
+(which would otherwise pull it to the middle of its range), and its direction is left out of
+the second-order test, like an active limit. So the solver returns the optimum nearest the
+warm start along flat joints, the other joints see exactly the Newton iterates of the chain
+without the flat joint, and the answer is CONVERGED where the rest of the reduced Hessian is
+positive definite: a minimum that is strict except along the flat joints. Flatness is not a
+separate status: `flat_joints(chain, q)` says which joints of a solution are free. A joint that
+is nearly but not exactly flat (a COM 1e-4 moment_scale off the roll axis, as the xArm's and
+the Panda's last links) is not flat: its small curvature decides as for any joint. Flat
+directions that are not single joints (two coincident roll axes turning against each other)
+are not detected and still end as NOT_MINIMUM.
+
 Status as `coin_jax.newton.Status`. CONVERGED: stationarity, h and complementarity
 (max z_j c_j / moment_scale) below tol, and the reduced Hessian of the barrier-free problem on
-the null space of J and of the active limits' rows positive definite (limits.py's
-second-order test). A start from which the limits block the target ends as max_iter.
+the null space of J, of the active limits' rows and of the flat joints' rows positive definite
+(planar/limits.py's second-order test, by a Cholesky of that reduced Hessian less STRICT_MIN
+moment_scale). A start from which the limits block the target ends as max_iter.
 `active_limits` reports which limits a solution meets. Joints without limits are returned
 wrapped to [-pi, pi); limited joints as solved, within their limits (hi may exceed pi: the
 Panda's joint 6).
@@ -51,19 +79,35 @@ from .problem import (TippingAxis, lagrangian_derivatives, lateral_axis, moment_
 
 INERTIA_SHIFT = 1e-2  # smallest Hessian shift of the inertia correction, times moment_scale
 STRICT_MIN = 1e-9     # smallest reduced-Hessian eigenvalue of a strict minimum, x moment_scale
+FLAT_TOL = 1e-9       # a joint is flat where |J col| <= FLAT_TOL reach and |H col|, |dL/dq_i|
+                      # <= FLAT_TOL moment_scale (at least FLAT_EPS float eps: float32)
+FLAT_EPS = 64.0
+SINGULAR_TOL = 1e-10  # J lost rank: min |R_kk| <= SINGULAR_TOL max |R_kk| (R of the QR of J^T)
+SOLVE_TOL = 1e-8      # relative KKT residual of a step above which the solve counts as failed
+SOLVE_EPS = 100.0     # ... and at least SOLVE_EPS float eps (float32: 1.2e-5)
 MARGIN = SolverOptions.margin  # starts move at least min(MARGIN, (hi - lo) / 4) inside, rad
 MU0 = SolverOptions.mu0        # initial barrier parameter, relative to moment_scale
+_LAGUERRE_ITERATIONS = 64     # cap of the smallest-eigenvalue iteration: 3-7 on random reduced
+                              # Hessians, about 15 where a barrier term makes the spread 1e6
 
 
 class _State(NamedTuple):
+    """Loop carry of one task: the iterate, its derivatives (evaluated once per iteration, at
+    the end of the step that produced it, as coin_jax/newton.py's `_State`), flags."""
+
     q: jax.Array         # (n,) joint angles, strictly inside the limits
     lam: jax.Array       # (3,) multipliers of h
-    z: jax.Array         # (2n,) multipliers of c >= 0 ([lower; upper]; 0 where unset)
+    z: jax.Array         # (2n,) multipliers of c >= 0 ([lower; upper]; 0 where unset or flat)
     mu_rel: jax.Array    # () barrier parameter / moment_scale
+    grad: jax.Array      # (n,) grad_q L at (q, lam), without the barrier
+    hess: jax.Array      # (n, n) its Hessian
+    h: jax.Array         # (3,) P_d - FK(q)
+    jac: jax.Array       # (3, n) dFK/dq
     res: jax.Array       # () scaled KKT error of the limited problem (`_errors` at mu = 0)
     it: jax.Array        # () iterations taken
     singular: jax.Array  # () the last step met a singular KKT matrix
     active: jax.Array    # () solvable task (finite input, reachable target)
+    flat: jax.Array      # (n,) exactly flat joints of the start (frozen; module docstring)
 
 
 # ----------------------------------------------------------------------------- limits
@@ -110,6 +154,184 @@ def active_limits(chain: SpatialChain, q, tol: float = ACTIVE_TOL):
     return active_in_limits(q, chain.joint_limits, tol)
 
 
+# ----------------------------------------------------------------------------- flat joints
+def _flat_tol(dtype):
+    return max(FLAT_TOL, FLAT_EPS * float(jnp.finfo(dtype).eps))
+
+
+def _flat(chain, grad, hess, jac):
+    """(n,) bool: joints that move neither the tip nor L to second order (module docstring)."""
+    scale, reach = moment_scale(chain)
+    tol = _flat_tol(grad.dtype)
+    return (jnp.max(jnp.abs(jac), 0) <= tol * reach) & (jnp.max(jnp.abs(hess), 0) <= tol * scale) \
+        & (jnp.abs(grad) <= tol * scale)
+
+
+def flat_joints(chain: SpatialChain, q, lam=None, axis: TippingAxis | None = None):
+    """Which joints of posture q (n,) are flat: neither the tip nor eta - lam^T h depends on
+    them to second order (a wrist roll about an axis through the tip and its link's COM),
+    (n,) bool. The solvers keep such joints at their start (module docstring)."""
+    lam = jnp.zeros(3, jnp.result_type(q)) if lam is None else lam
+    grad, hess, _, jac = lagrangian_derivatives(chain, q, lam, jnp.zeros(3), axis)
+    return _flat(chain, grad, hess, jac)
+
+
+def _freeze(flat, scale, w, g, jac):
+    """The KKT pieces with the flat joints held: their rows and columns of W replaced by those
+    of scale I, their gradient entries and Jacobian columns by 0, so that their step is 0."""
+    w = jnp.where(flat[:, None] | flat[None, :], jnp.diag(jnp.where(flat, scale, 0.0)), w)
+    return w, jnp.where(flat, 0.0, g), jnp.where(flat[None, :], 0.0, jac)
+
+
+# ----------------------------------------------------------------------------- linear algebra
+# Small dense kernels written out in jnp (n and m = n - 3 are static): under vmap they become
+# batched elementwise work, which XLA fuses, where LAPACK custom calls (svd, eigh, LU) run one
+# tiny matrix at a time.
+def _reflector(x, p):
+    """(v, beta) of the Householder reflection H = I - beta v v^T that maps x (n,), whose
+    entries above p are 0, onto a multiple of e_p; beta = 0 for x = 0."""
+    norm = jnp.sqrt(jnp.sum(x * x))
+    xp = x[p]
+    v = x.at[p].add(jnp.where(xp >= 0, norm, -norm))
+    vv = 2.0 * norm * (norm + jnp.abs(xp))  # = v . v
+    return v, jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
+
+
+def _householder(a):
+    """QR of a (n, k), k <= n, by k reflections: [(v, beta)] with H_j = I - beta v v^T and
+    H_{k-1} ... H_0 a = [R; 0]; returns the reflectors and that reduced a."""
+    rows = jnp.arange(a.shape[0])
+    refl = []
+    for j in range(a.shape[1]):
+        v, beta = _reflector(jnp.where(rows >= j, a[:, j], 0.0), j)
+        a = a - (beta * v)[:, None] * (v @ a)[None, :]
+        refl.append((v, beta))
+    return refl, a
+
+
+def _apply_qt(refl, y):
+    """Q^T y for Q = H_0 H_1 ... (y (n,))."""
+    for v, beta in refl:
+        y = y - (beta * jnp.dot(v, y)) * v
+    return y
+
+
+def _apply_q(refl, y):
+    """Q y (y (n,))."""
+    for v, beta in reversed(refl):
+        y = y - (beta * jnp.dot(v, y)) * v
+    return y
+
+
+def _congruence(refl, w):
+    """Q^T W Q for symmetric W: per reflector W <- H W H = W - v u^T - u v^T with
+    p = beta W v, u = p - beta/2 (v . p) v."""
+    for v, beta in refl:
+        p = beta * (w @ v)
+        u = p - (0.5 * beta * jnp.dot(v, p)) * v
+        w = w - jnp.outer(v, u) - jnp.outer(u, v)
+    return w
+
+
+def _cholesky(a):
+    """Lower Cholesky factor of a (m, m) and whether a is positive definite (the inertia test;
+    LAPACK fails on a pivot <= 0, where jnp returns NaNs). L is the identity where not, so
+    that it stays finite. One LAPACK call (unrolled jnp code measured slower for few lanes
+    and compiles slower)."""
+    l = jnp.linalg.cholesky(a)
+    ok = jnp.all(jnp.isfinite(l))
+    return jnp.where(ok, l, jnp.eye(a.shape[0], dtype=a.dtype)), ok
+
+
+def _cholesky_solve(l, b):
+    """x with L L^T x = b."""
+    return jax.scipy.linalg.cho_solve((l, True), b)
+
+
+def _lower_solve(r_t, b):
+    """x with R^T x = b, R (3, 3) upper (forward substitution)."""
+    x0 = b[0] / r_t[0, 0]
+    x1 = (b[1] - r_t[0, 1] * x0) / r_t[1, 1]
+    x2 = (b[2] - r_t[0, 2] * x0 - r_t[1, 2] * x1) / r_t[2, 2]
+    return jnp.stack([x0, x1, x2])
+
+
+def _upper_solve(r, b):
+    """x with R x = b, R (3, 3) upper (back substitution)."""
+    x2 = b[2] / r[2, 2]
+    x1 = (b[1] - r[1, 2] * x2) / r[1, 1]
+    x0 = (b[0] - r[0, 1] * x1 - r[0, 2] * x2) / r[0, 0]
+    return jnp.stack([x0, x1, x2])
+
+
+def _min_eig(a):
+    """Smallest eigenvalue of the symmetric a (m, m): Householder tridiagonalisation, then
+    Laguerre's iteration on det(T - s I) from Gershgorin's lower bound. For a polynomial with
+    real roots Laguerre's method from the left of the smallest root increases monotonically
+    to it (cubically near it); the LDL^T pivots of T - s I give p'/p and p''/p by recurrence.
+    The same number as eigvalsh's first to a few units of round-off, without LAPACK."""
+    m = a.shape[0]
+    if m == 1:
+        return a[0, 0]
+    rows = jnp.arange(m)
+    t = a
+    for j in range(m - 2):  # T = H_{m-3} ... H_0 A H_0 ... H_{m-3}, tridiagonal
+        t = _congruence([_reflector(jnp.where(rows > j, t[:, j], 0.0), j + 1)], t)
+    alpha = jnp.diagonal(t)
+    off2 = jnp.diagonal(t, 1) ** 2
+    off = jnp.sqrt(off2)
+    radius = jnp.concatenate([off, jnp.zeros(1, t.dtype)]) + jnp.concatenate(
+        [jnp.zeros(1, t.dtype), off])
+    size = jnp.max(jnp.abs(alpha)) + 2 * jnp.max(off) + jnp.finfo(t.dtype).tiny
+    eps = jnp.finfo(t.dtype).eps
+    s0 = jnp.min(alpha - radius) - 1e-3 * size
+
+    def moments(s):
+        """G = sum 1/(s - l_i), H = sum 1/(s - l_i)^2 and whether s is below every l_i."""
+        d, d1, d2 = alpha[0] - s, -jnp.ones_like(s), jnp.zeros_like(s)
+        g, h2, ok = d1 / d, -(d1 / d) ** 2, d > 0
+        for k in range(1, m):
+            inv = 1.0 / d
+            d, d1, d2 = (alpha[k] - s - off2[k - 1] * inv, -1.0 + off2[k - 1] * d1 * inv ** 2,
+                         off2[k - 1] * (d2 * d - 2 * d1 ** 2) * inv ** 3)
+            ok = ok & (d > 0)
+            g = g + d1 / d
+            h2 = h2 + d2 / d - (d1 / d) ** 2
+        return g, -h2, ok
+
+    def body(c):
+        s, g, h, _, it = c
+        root = jnp.sqrt(jnp.maximum((m - 1) * (m * h - g * g), 0.0))
+        step = m / (g - root)  # g < 0 below every eigenvalue: step < 0, s rises
+        s_new = s - step
+        # Laguerre does not pass the smallest root in exact arithmetic: where s_new is not
+        # below every eigenvalue it hit one (exact for m <= 2 or a multiple root) or passed
+        # it by round-off; either way it is the answer
+        g, h, below = moments(s_new)
+        moving = below & (-step > 4 * eps * (jnp.abs(s_new) + size))
+        return s_new, g, h, moving, it + 1
+
+    g, h, _ = moments(s0)
+    return jax.lax.while_loop(lambda c: c[3] & (c[4] < _LAGUERRE_ITERATIONS), body,
+                              (s0, g, h, jnp.asarray(True), jnp.asarray(0)))[0]
+
+
+def _rarely(pred, fn, default):
+    """fn() where pred, else default. A one-trip while_loop instead of lax.cond: under vmap
+    it runs fn only when some lane needs it (lax.cond would become a select and always run
+    fn), and for one task only when that task does."""
+    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()),
+                              (pred, default))[1]
+
+
+def _reduce(jac, w):
+    """QR of J^T (n, 3) by three Householder reflections, J^T = Q [R; 0], Q = [Y Z]:
+    the reflectors, R (3, 3) and Q^T W Q (n, n), whose trailing (n-3, n-3) block is the
+    reduced matrix Z^T W Z."""
+    refl, a = _householder(jac.T)
+    return refl, jnp.triu(a[:3]), _congruence(refl, w)
+
+
 # ----------------------------------------------------------------------------- the loop
 def _errors(chain, grad, h, z, slack, mask, mu):
     """Scaled KKT error of the barrier problem at mu; at mu = 0 of the limited problem, which
@@ -120,40 +342,66 @@ def _errors(chain, grad, h, z, slack, mask, mu):
     return jnp.maximum(base, jnp.max(jnp.where(mask, jnp.abs(z * slack - mu), 0.0)) / scale)
 
 
-def _step(chain, target, axis, options, bounds, st: _State) -> _State:
-    """Dense primal-dual step on [[W, J^T], [J, 0]] [dq; dlam] = [-grad L_mu; h] (eq 7),
-    W = H + diag(z/c), grad L_mu = grad L - G^T mu/c (module docstring).
+def _task_mask(mask, flat):
+    """The bounds the barrier sees: the finite ones, less those of flat (frozen) joints."""
+    return mask & ~jnp.concatenate([flat, flat])
 
-    Inertia correction (DESIGN.md fact 5): where the reduced Hessian Z^T W Z has an
-    eigenvalue <= 0, W is shifted by s I (shifting Z^T W Z by s, Z orthonormal) so
-    that the tangential step descends; at a strict minimum s = 0 and the step is plain
-    Newton (quadratic convergence). Without it Newton from random 11-joint postures ends on
-    saddles almost every time."""
+
+def _step(chain, target, axis, options, bounds, st: _State) -> _State:
+    """Primal-dual step on [[W + s I, J^T], [J, 0]] [dq; dlam] = [-grad L_mu; h] (eq 7),
+    W = H + diag(z/c), grad L_mu = grad L - G^T mu/c, solved in the null space of J:
+        J^T = Q [R; 0] (three reflections),  M = Q^T W Q,  dq = Q [p_y; p_z],
+        R^T p_y = h,  (M_zz + s I) p_z = -(Q^T g)_z - M_zy p_y,
+        R dlam = -(Q^T g)_y - (M_yy + s I) p_y - M_yz p_z,
+    M_zz = Z^T W Z the reduced Hessian. Inertia correction (docs/design.md, fact 5): where its
+    Cholesky fails (an eigenvalue <= 0) s = INERTIA_SHIFT moment_scale - 2 lam_min (shifting
+    Z^T W Z by s, Z orthonormal), so that the tangential step descends; at a strict minimum
+    s = 0 and the step is plain Newton (quadratic convergence). Without it Newton from random
+    11-joint postures ends on saddles almost every time. Flat joints are held (`_freeze`)."""
     n = chain.n
     b, mask = bounds
+    mask = _task_mask(mask, st.flat)
     scale_m, _ = moment_scale(chain)
-    grad, hess, h, jac = lagrangian_derivatives(chain, st.q, st.lam, target, axis)
+    dtype = st.q.dtype
     slack = _slack(st.q, b, mask)
-    # barrier update (Fiacco-McCormick, as limits.py): the subproblem at mu is solved to 10 mu
-    mu_rel = next_barrier(st.mu_rel, _errors(chain, grad, h, st.z, slack, mask,
+    # barrier update (Fiacco-McCormick, core.interior.next_barrier): the subproblem at mu is solved to 10 mu
+    mu_rel = next_barrier(st.mu_rel, _errors(chain, st.grad, st.h, st.z, slack, mask,
                                              st.mu_rel * scale_m), options.tol)
     mu = mu_rel * scale_m
     sigma = jnp.where(mask, st.z / slack, 0.0)
-    hess = hess + jnp.diag(sigma[:n] + sigma[n:])  # G^T diag(z/c) G
-    grad = grad - _bound_force(jnp.where(mask, mu / slack, 0.0))
-    _, sv, vt = jnp.linalg.svd(jac, full_matrices=True)
-    z_basis = vt[3:].T
-    lam_min = jnp.linalg.eigvalsh(z_basis.T @ hess @ z_basis)[0]
-    shift = jnp.where(lam_min > 0, 0.0, INERTIA_SHIFT * scale_m - 2.0 * lam_min)
-    hess = hess + shift * jnp.eye(n)
-    kkt = jnp.block([[hess, jac.T], [jac, jnp.zeros((3, 3))]])
-    rhs = jnp.concatenate([-grad, h])
-    x = jnp.linalg.solve(kkt, rhs)
-    bad_solve = jnp.linalg.norm(kkt @ x - rhs) > 1e-8 * (
-        jnp.linalg.norm(kkt) * jnp.linalg.norm(x) + jnp.linalg.norm(rhs))
-    singular = (sv[-1] <= 1e-10 * sv[0]) | ~jnp.all(jnp.isfinite(x)) | bad_solve
-    x = jnp.where(singular, 0.0, x)  # keep the last iterate on a singular step
-    dq, dlam = x[:n], x[n:]
+    w = st.hess + jnp.diag(sigma[:n] + sigma[n:])  # G^T diag(z/c) G
+    g = st.grad - _bound_force(jnp.where(mask, mu / slack, 0.0))
+    w, g, jac = _freeze(st.flat, scale_m, w, g, st.jac)
+    refl, r, m_full = _reduce(jac, w)
+    gq = _apply_qt(refl, g)
+    m_yy, m_yz, m_zz = m_full[:3, :3], m_full[:3, 3:], m_full[3:, 3:]
+    eye_z = jnp.eye(n - 3, dtype=dtype)
+    l0, pd = _cholesky(m_zz)
+
+    def shifted():
+        lam_min = jnp.minimum(_min_eig(m_zz), 0.0)
+        shift = INERTIA_SHIFT * scale_m - 2.0 * lam_min
+        return shift.astype(dtype), _cholesky(m_zz + shift * eye_z)[0]
+
+    shift, l_z = _rarely(~pd, shifted, (jnp.zeros((), dtype), l0))
+    p_y = _lower_solve(r, st.h)
+    p_z = _cholesky_solve(l_z, -(gq[3:] + m_yz.T @ p_y))
+    dlam = _upper_solve(r, -(gq[:3] + m_yy @ p_y + shift * p_y + m_yz @ p_z))
+    dq = jnp.where(st.flat, 0.0, _apply_q(refl, jnp.concatenate([p_y, p_z])))
+    # the step's own residual in the KKT system, as the dense solve's check
+    res_q = w @ dq + shift * dq + jac.T @ dlam + g
+    res_h = jac @ dq - st.h
+    size_k = jnp.sqrt(jnp.sum(w * w) + 2 * shift * jnp.trace(w) + n * shift ** 2
+                      + 2 * jnp.sum(jac * jac))
+    size_x = jnp.sqrt(jnp.sum(dq * dq) + jnp.sum(dlam * dlam))
+    size_b = jnp.sqrt(jnp.sum(g * g) + jnp.sum(st.h * st.h))
+    solve_tol = max(SOLVE_TOL, SOLVE_EPS * float(jnp.finfo(dtype).eps))
+    bad_solve = jnp.sqrt(jnp.sum(res_q * res_q) + jnp.sum(res_h * res_h)) > solve_tol * (
+        size_k * size_x + size_b)
+    rdiag = jnp.abs(jnp.diagonal(r))
+    singular = (jnp.min(rdiag) <= SINGULAR_TOL * jnp.max(rdiag)) | bad_solve \
+        | ~jnp.all(jnp.isfinite(dq)) | ~jnp.all(jnp.isfinite(dlam))
+    dq, dlam = jnp.where(singular, 0.0, dq), jnp.where(singular, 0.0, dlam)
     g_dq = jnp.where(mask, jnp.concatenate([dq, -dq]), 0.0)
     dz = jnp.where(mask, mu / slack - st.z - sigma * g_dq, 0.0)
     tau = boundary_tau(mu_rel)
@@ -164,37 +412,43 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     q, lam = st.q + alpha * dq, st.lam + alpha * dlam
     slack = _slack(q, b, mask)
     z = clip_multipliers(st.z + alpha_z * dz, mu, slack, mask)
-    grad, _, h, _ = lagrangian_derivatives(chain, q, lam, target, axis)
-    return _State(q, lam, z, mu_rel, _errors(chain, grad, h, z, slack, mask, 0.0), st.it + 1,
-                  singular, st.active)
+    grad, hess, h, jac = lagrangian_derivatives(chain, q, lam, target, axis)
+    return _State(q, lam, z, mu_rel, grad, hess, h, jac,
+                  _errors(chain, grad, h, z, slack, mask, 0.0), st.it + 1, singular, st.active,
+                  st.flat)
 
 
 def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
     q = _into_limits(chain, jnp.where(finite, q0, 0.0))  # keep NaNs out of the (idle) loop
     lam = jnp.where(finite, lam0, 0.0)
+    target = jnp.where(finite, target, 0.0)
     b, mask = bounds
+    grad, hess, h, jac = lagrangian_derivatives(chain, q, lam, target, axis)
+    flat = _flat(chain, grad, hess, jac)
+    mask = _task_mask(mask, flat)
     slack = _slack(q, b, mask)
     mu_rel = jnp.asarray(MU0, q.dtype)
     z = jnp.where(mask, mu_rel * moment_scale(chain)[0] / slack, 0.0)  # on the central path
-    grad, _, h, _ = lagrangian_derivatives(chain, q, lam, target, axis)
-    return _State(q, lam, z, mu_rel, _errors(chain, grad, h, z, slack, mask, 0.0),
-                  jnp.asarray(0), jnp.asarray(False), finite & target_reachable(chain, target))
+    return _State(q, lam, z, mu_rel, grad, hess, h, jac,
+                  _errors(chain, grad, h, z, slack, mask, 0.0), jnp.asarray(0),
+                  jnp.asarray(False), finite & target_reachable(chain, target), flat)
 
 
-def _reduced_min_eig(hess, jac, active, scale):
-    """Smallest eigenvalue of Z^T H Z, Z spanning the null space of J and of the active limits'
-    rows e_j (the second-order test of the limited problem, as limits.py's).
+def _second_order(hess, jac, fixed, scale, floor):
+    """Whether Z^T H Z - floor I is positive definite, Z spanning the null space of J and of
+    the rows e_j of the fixed joints (active limits, flat joints): the second-order test of
+    the limited problem, as planar/limits.py's, by one Cholesky (no SVD, no eigenvalues).
 
-    That space is the null space of J with its active columns zeroed, less the e_j: with H's
-    active rows and columns replaced by those of scale I the reduced matrix there is block
-    diagonal, with Z^T H Z's eigenvalues and scale. Same size as the unlimited test (a 3 x n
-    SVD), and with no active limit the same numbers as `problem.reduced_hessian_min_eig`.
-    Assumes the free joints' columns of J have rank 3 (independent active constraints)."""
-    jac = jnp.where(active, 0.0, jac)
-    hess = jnp.where(active[:, None] | active[None, :], jnp.diag(jnp.where(active, scale, 0.0)),
+    That space is the null space of J with its fixed columns zeroed, less the e_j: with H's
+    fixed rows and columns replaced by those of scale I the reduced matrix there is block
+    diagonal, with Z^T H Z's eigenvalues and scale (> floor). Assumes the other joints'
+    columns of J have rank 3 (independent active constraints)."""
+    jac = jnp.where(fixed[None, :], 0.0, jac)
+    hess = jnp.where(fixed[:, None] | fixed[None, :], jnp.diag(jnp.where(fixed, scale, 0.0)),
                      hess)
-    z = jnp.linalg.svd(jac, full_matrices=True)[2][3:].T
-    return jnp.linalg.eigvalsh(z.T @ hess @ z)[0]
+    _, _, m_full = _reduce(jac, hess)
+    m = hess.shape[0] - 3
+    return _cholesky(m_full[3:, 3:] - floor * jnp.eye(m, dtype=hess.dtype))[1]
 
 
 def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions = SolverOptions(),
@@ -202,8 +456,9 @@ def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions =
     """One task (target (3,), start q0 (n,), lam0 (3,)) in one lax.while_loop; vmappable.
 
     Within `chain.joint_limits` (module docstring; `without_limits` drops them): q0 is first
-    moved strictly inside. Status semantics as `core.solution.Status`; q is returned with its
-    unlimited joints wrapped to [-pi, pi) and its limited ones within [lo, hi]."""
+    moved strictly inside. Status semantics as `core.solution.Status`, CONVERGED also where flat
+    joints make the minimum non-strict (module docstring); q is returned with its unlimited
+    joints wrapped to [-pi, pi) and its limited ones within [lo, hi]."""
     axis = lateral_axis() if axis is None else axis
     finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)) & jnp.all(jnp.isfinite(lam0))
     bounds = _bounds(chain)
@@ -217,10 +472,11 @@ def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions =
     converged = st.res <= options.tol
     scale, _ = moment_scale(chain)
     b, mask = bounds
-    _, hess, _, jac = lagrangian_derivatives(chain, st.q, st.lam, target, axis)
-    limit_active = mask & (st.z / scale > _slack(st.q, b, mask))  # as limits.py
-    strict = _reduced_min_eig(hess, jac, limit_active[:chain.n] | limit_active[chain.n:],
-                              scale) > STRICT_MIN * scale
+    mask = _task_mask(mask, st.flat)
+    limit_active = mask & (st.z / scale > _slack(st.q, b, mask))  # as planar/limits.py
+    flat = st.flat & _flat(chain, st.grad, st.hess, st.jac)
+    fixed = limit_active[:chain.n] | limit_active[chain.n:] | flat
+    strict = _second_order(st.hess, st.jac, fixed, scale, STRICT_MIN * scale)
     status = jnp.select(
         [~finite, ~target_reachable(chain, target),
          ~jnp.isfinite(st.res) | ~jnp.all(jnp.isfinite(st.q)), st.singular,

@@ -110,26 +110,32 @@ def lagrangian_derivatives(chain: SpatialChain, q, lam, target, axis: TippingAxi
     joint i, and for i <= j, with F_j = sum_{k>=j} c_k and S_j = sum_{k>=j} r_k c_k^T:
         dL/dq_j = a_j . (m_j - o_j x F_j),  m_j = sum_{k>=j} r_k x c_k
         H_ij = a_i . (S_j a_j - o_j (a_j . F_j)) - (a_i . a_j)(tr S_j - o_j . F_j).
+    Every COM weight points along w = y x u, so S_j = P_j w^T + r_tip c_tip^T with
+    P_j = sum_{k>=j} M_k r_k: O(n) vectors and one (n, n) product, no (n, 3, 3) sums.
     `lagrangian` is the autodiff reference (tests)."""
     axis = lateral_axis() if axis is None else axis
     rots, origins = joint_frames(chain, q)
+    return _derivatives_from_frames(chain, rots, origins, lam, target, axis)
+
+
+def _derivatives_from_frames(chain, rots, origins, lam, target, axis):
+    """`lagrangian_derivatives` from the joint frames (rots (n, 3, 3), origins (n, 3))."""
     a = jnp.einsum("nij,nj->ni", rots, chain.axes)
     coms = origins + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
     tip = origins[-1] + rots[-1] @ chain.tip_xyz
-    w = jnp.cross(jnp.array([0.0, 1.0, 0.0]), axis.direction)
-    c = chain.link_masses[:, None] * w
+    w = jnp.cross(jnp.array([0.0, 1.0, 0.0], a.dtype), axis.direction)
     c_tip = lam + jnp.cross(axis.direction, chain.tip_force)
-    s_link = jnp.einsum("ni,nj->nij", coms, c).at[-1].add(jnp.outer(tip, c_tip))
-    f_link = c.at[-1].add(c_tip)
-    s_j = jnp.cumsum(s_link[::-1], 0)[::-1]
-    f_j = jnp.cumsum(f_link[::-1], 0)[::-1]
-    m_j = jnp.stack([s_j[:, 1, 2] - s_j[:, 2, 1], s_j[:, 2, 0] - s_j[:, 0, 2],
-                     s_j[:, 0, 1] - s_j[:, 1, 0]], -1)
+    mass_j = jnp.cumsum(chain.link_masses[::-1])[::-1]                        # (n,)
+    p_j = jnp.cumsum((chain.link_masses[:, None] * coms)[::-1], 0)[::-1]      # (n, 3)
+    f_j = mass_j[:, None] * w + c_tip                                         # (n, 3)
+    m_j = jnp.cross(p_j, w) + jnp.cross(tip, c_tip)
     grad = jnp.sum(a * (m_j - jnp.cross(origins, f_j)), -1)
-    b = jnp.einsum("nij,nj->ni", s_j, a) - origins * jnp.sum(a * f_j, -1)[:, None]
-    t = jnp.trace(s_j, axis1=1, axis2=2) - jnp.sum(origins * f_j, -1)
+    a_f = jnp.sum(a * f_j, -1)
+    b = p_j * (a @ w)[:, None] + tip * (a @ c_tip)[:, None] - origins * a_f[:, None]
+    t = p_j @ w + jnp.dot(tip, c_tip) - jnp.sum(origins * f_j, -1)
     u = a @ b.T - (a @ a.T) * t[None, :]
-    hess = jnp.triu(u) + jnp.triu(u, 1).T
+    upper = jnp.arange(a.shape[0])[:, None] <= jnp.arange(a.shape[0])[None, :]
+    hess = jnp.where(upper, u, u.T)
     jac = jnp.cross(a, tip - origins).T
     return grad, hess, target - tip, jac
 

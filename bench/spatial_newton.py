@@ -1,0 +1,244 @@
+"""Spatial Newton step cost: the dense step of the base commit against
+the structured null-space step of coin_jax/spatial/newton.py, per lane-iteration and end to
+end through `spatial.coin_solve`.
+
+Lanes: the COIN candidates of random targets (directions uniform on the sphere around the COIN
+centre, radii uniform in volume over 32 %..93 % of the reach from the pitch joint, as
+bench/spatial_global.py), `warm_starts` of a small table (`spatial.train(chain, n_samples=16,
+n_seeds=32)`, default 22 rays: enough for timing, not the production table), 6 candidates
+per target as `spatial.coin_solve`'s default. One `jax.vmap(newton_solve)` over all lanes
+runs every lane until the slowest stops (docs/design.md, measured facts), so
+
+    per lane-iteration = wall time / (lanes x loop trips),  trips = max iterations,
+    useful share       = sum of iterations / (lanes x trips).
+
+The old solver is `git show BASE:coin_jax/spatial/{newton,problem}.py` loaded as a module
+(BASE: the last commit with the dense step). float32 runs in a child process with
+jax_enable_x64 off, on the float64 table (saved and reloaded), with
+`precision.float32_options`. Timings: the median (and min) of --repeats calls after the
+compiling call; the machine is shared, so the load average is printed with every figure.
+
+    python bench/spatial_newton.py [--robots spatial11,panda] [--targets 2000]
+        [--e2e 2000,10000] [--repeats 5] [--no-float32] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import types
+
+import numpy as np
+
+BASE = "dd4d383"  # the last commit with the dense spatial Newton step
+BAND = (0.32, 0.93)
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def log(*args):
+    print(*args, file=sys.stderr, flush=True)
+
+
+def old_solver(rev: str = BASE):
+    """The base commit's spatial newton.py (with its problem.py) as a module."""
+    import coin_jax.spatial  # noqa: F401  (the package the relative imports resolve in)
+    mods = {}
+    for name, path in (("_base_problem", "coin_jax/spatial/problem.py"),
+                       ("_base_newton", "coin_jax/spatial/newton.py")):
+        src = subprocess.check_output(["git", "-C", ROOT, "show", f"{rev}:{path}"], text=True)
+        src = src.replace("from .problem import", "from ._base_problem import")
+        full = "coin_jax.spatial." + name
+        mod = types.ModuleType(full)
+        mod.__package__ = "coin_jax.spatial"
+        mod.__file__ = f"<{rev}:{path}>"
+        sys.modules[full] = mod
+        exec(compile(src, mod.__file__, "exec"), mod.__dict__)
+        mods[name] = mod
+    return mods["_base_newton"]
+
+
+def chain_named(name):
+    from coin_jax import spatial
+    if name == "panda":
+        return spatial.load_urdf(spatial.example_robot_urdf("panda", "panda.urdf"), tip="panda_hand_tcp")
+    return spatial.spatial_presets()[name]
+
+
+def random_targets(table, count, seed=0):
+    rng = np.random.default_rng(seed)
+    chain = table.arm
+    reach = float(np.sum(np.linalg.norm(np.asarray(chain.origin_xyz)[2:], axis=-1))
+                  + np.linalg.norm(np.asarray(chain.tip_xyz)))
+    d = rng.normal(size=(count, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    lo, hi = BAND[0] * reach, BAND[1] * reach
+    r = (lo ** 3 + rng.uniform(size=(count, 1)) * (hi ** 3 - lo ** 3)) ** (1 / 3)
+    return table.centre + d * r
+
+
+def timed(fn, args, repeats):
+    import jax
+    start = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return out, first, float(np.median(times)), float(np.min(times))
+
+
+def lane_figures(table, targets, options, repeats, old):
+    """Old and new vmapped newton_solve on the COIN lanes of `targets`."""
+    import jax
+    import jax.numpy as jnp
+    from coin_jax import spatial
+    chain = table.arm
+    dtype = jnp.result_type(float)
+    tg = jnp.asarray(targets, dtype)
+    starts = jax.jit(jax.vmap(spatial.warm_starts, (None, None, None, 0)))
+    q0, lam0 = starts(chain, table.device, jnp.asarray(table.centre, dtype), tg)
+    t, c, n = q0.shape
+    lanes = (jnp.repeat(tg, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3))
+    out, sols = {"lanes": t * c, "candidates": c}, {}
+    for name, newton in (("old", old.newton_solve), ("new", spatial.newton_solve)):
+        f = jax.jit(jax.vmap(lambda a, b, d, nt=newton: nt(chain, a, b, d, options)))
+        sol, first, med, best = timed(f, lanes, repeats)
+        it = np.asarray(sol.iterations)
+        trips = max(int(it.max()), 1)
+        out[name] = {
+            "compile_s": first - med, "run_s": med, "run_min_s": best,
+            "us_per_lane_iteration": med / (t * c * trips) * 1e6,
+            "us_per_lane_iteration_min": best / (t * c * trips) * 1e6,
+            "iterations_mean": float(it.mean()), "iterations_max": int(it.max()),
+            "useful_share": float(it.sum() / (t * c * trips)),
+            "status_counts": np.bincount(np.asarray(sol.status), minlength=6).tolist(),
+            "load": os.getloadavg()[0]}
+        sols[name] = sol
+        log(f"  {name}: {out[name]['us_per_lane_iteration']:.2f} us/lane-iteration "
+            f"(min {out[name]['us_per_lane_iteration_min']:.2f}), iterations mean "
+            f"{out[name]['iterations_mean']:.2f} max {out[name]['iterations_max']}, useful "
+            f"{out[name]['useful_share']:.1%}, compile {out[name]['compile_s']:.1f} s, load "
+            f"{out[name]['load']:.2f}")
+    a, b = sols["old"], sols["new"]
+    sa, sb = np.asarray(a.status), np.asarray(b.status)
+    both = (sa == 0) & (sb == 0)
+    scale = float(spatial.moment_scale(chain)[0])
+    out["agreement"] = {
+        "same_status": float(np.mean(sa == sb)),
+        "same_iterations": float(np.mean(np.asarray(a.iterations) == np.asarray(b.iterations))),
+        "max_eta_diff_over_scale": float(np.max(np.abs(np.asarray(a.eta) - np.asarray(b.eta))[both],
+                                                initial=0.0) / scale)}
+    log(f"  agreement: {out['agreement']}")
+    return out
+
+
+def e2e_figures(table, counts, options, repeats, old):
+    """spatial.coin_solve per task, new and (monkeypatched) old, at each batch size and for
+    one task."""
+    import jax
+    from coin_jax.spatial import coin as spatial_coin
+    out = {}
+    new_newton = spatial_coin.newton_solve
+    for name, newton in (("new", new_newton), ("old", old.newton_solve)):
+        spatial_coin.newton_solve = newton
+        jax.clear_caches()
+        rows = {}
+        try:
+            for count in list(counts) + [1]:
+                targets = random_targets(table, count, seed=1)
+                sol, first, med, best = timed(
+                    lambda t: spatial_coin.coin_solve(table, t, options=options), (targets,),
+                    repeats if count > 1 else 5 * repeats)
+                it = np.asarray(sol.iterations)
+                rows[str(count)] = {"us_per_task": med / count * 1e6,
+                                    "us_per_task_min": best / count * 1e6,
+                                    "compile_s": first - med,
+                                    "converged": float(np.mean(np.asarray(sol.status) == 0)),
+                                    "iterations_mean": float(it.mean()),
+                                    "iterations_max": int(it.max()),
+                                    "load": os.getloadavg()[0]}
+                log(f"  e2e {name} {count:>6} targets: {rows[str(count)]['us_per_task']:.1f} "
+                    f"us/task (min {rows[str(count)]['us_per_task_min']:.1f}), winner "
+                    f"iterations mean {it.mean():.2f} max {it.max()}, converged "
+                    f"{rows[str(count)]['converged']:.1%}, load {rows[str(count)]['load']:.2f}")
+        finally:
+            spatial_coin.newton_solve = new_newton
+            jax.clear_caches()
+        out[name] = rows
+    return out
+
+
+def run_float(args, table_paths):
+    """Everything for one precision (this process's jax_enable_x64)."""
+    import jax
+    import jax.numpy as jnp
+    from coin_jax import spatial
+    from coin_jax.core.precision import options_for_dtype
+    dtype = jnp.result_type(float)
+    options = options_for_dtype(dtype)
+    old = old_solver()
+    result = {}
+    for name in args.robots:
+        table = spatial.SpatialTable.load(table_paths[name])
+        log(f"{name} ({dtype}), {args.targets} targets:")
+        targets = random_targets(table, args.targets)
+        result[name] = {"lanes": lane_figures(table, targets, options, args.repeats, old)}
+        if args.e2e:
+            result[name]["e2e"] = e2e_figures(table, args.e2e, options, args.repeats, old)
+    return result
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--robots", default="spatial11,panda",
+                        type=lambda s: [x for x in s.split(",") if x])
+    parser.add_argument("--targets", type=int, default=2000)
+    parser.add_argument("--e2e", default="2000,10000",
+                        type=lambda s: [int(x) for x in s.split(",") if x])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-float32", action="store_true")
+    parser.add_argument("--tables", help="directory of saved tables (child process)")
+    parser.add_argument("--json")
+    args = parser.parse_args(argv)
+    import jax
+    child = args.tables is not None
+    if not child:
+        jax.config.update("jax_enable_x64", True)
+    from coin_jax import spatial
+    tmp = args.tables or tempfile.mkdtemp(prefix="spatial_newton_")
+    paths = {name: os.path.join(tmp, f"{name}.npz") for name in args.robots}
+    result = {"uptime_load_at_start": os.getloadavg()}
+    if not child:
+        for name in args.robots:
+            chain = chain_named(name)
+            start = time.perf_counter()
+            table = spatial.train(chain, n_samples=16, n_seeds=32)
+            result[f"train_{name}_s"] = time.perf_counter() - start
+            log(f"trained {name}: 16 radii x 32 seeds x {len(table.directions)} rays in "
+                f"{result[f'train_{name}_s']:.1f} s (timing table only)")
+            table.save(paths[name])
+    result["float64" if not child else "float32"] = run_float(args, paths)
+    if not child and not args.no_float32:
+        env = dict(os.environ, JAX_ENABLE_X64="0")
+        cmd = [sys.executable, os.path.abspath(__file__), "--robots", ",".join(args.robots),
+               "--targets", str(args.targets), "--e2e", ",".join(map(str, args.e2e)),
+               "--repeats", str(args.repeats), "--tables", tmp]
+        child_out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+        sys.stderr.write(child_out.stderr)
+        result["float32"] = json.loads(child_out.stdout)["float32"]
+    text = json.dumps(result, indent=1)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as fh:
+            fh.write(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -177,7 +177,6 @@ def e2e_figures(table, counts, options, repeats, old):
 
 def run_float(args, table_paths):
     """Everything for one precision (this process's jax_enable_x64)."""
-    import jax
     import jax.numpy as jnp
     from coin_jax import spatial
     from coin_jax.core.precision import options_for_dtype

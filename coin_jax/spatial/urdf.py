@@ -11,13 +11,25 @@ unbounded revolute joints; fixed joints are folded into their neighbours (mass, 
 inertia by the parallel-axis theorem, origins composed); prismatic, floating and planar
 joints and mimic joints are rejected with an error naming the joint. Subtrees off the path
 (grippers' fingers, sensors) are frozen at zero joint values and folded into the link they
-hang from, so the chain's total mass is the robot's.
+hang from, so the chain's total mass is the robot's. Links without <inertial> are massless
+(tool frames); an <inertial> without <mass>, or a chain whose moving links carry no mass at
+all, is an error naming the link.
+
+Exactly flat trailing joints (`flat_joints="freeze"`, the default): a last joint whose axis
+passes through the tip and whose link's centre of mass lies on that axis (a UR wrist 3 with
+tool0, or any tool flange roll) moves neither the tip nor eta, so every optimum has a zero
+eigenvalue in that direction and a strict-minimum test rejects it. Such a joint is folded into
+the previous link as a fixed joint at its zero angle (repeatedly, while the new last joint is
+flat too); the chain is then the robot with that joint held at 0, exactly (FLAT_TOL is
+round-off), and its answers are the robot's answers with the frozen joints at 0.
+`flat_joints="keep"` keeps them (for a solver that classifies flat directions).
 """
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,6 +37,10 @@ from .chain import SpatialChain
 
 URDF_TO_COIN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 REJECTED = ("prismatic", "floating", "planar")
+FLAT_JOINTS = ("freeze", "keep")
+# m (tip off the axis) and kg m (mass moment off the axis): a flat joint's offsets are the
+# file's round-off; freezing it changes no eta by more than 2 FLAT_TOL, far below REFERENCE_TOL
+FLAT_TOL = 1e-9
 
 
 def _floats(text, field, count=3):
@@ -62,7 +78,9 @@ def _inertial(link):
         return 0.0, np.zeros(3), np.zeros((3, 3))
     rot, com = _origin(el, name)
     mass_el, inertia_el = el.find("mass"), el.find("inertia")
-    mass = float(mass_el.get("value")) if mass_el is not None else 0.0
+    if mass_el is None:
+        raise ValueError(f"{name}: <inertial> has no <mass>")
+    mass = _floats(mass_el.get("value"), f"{name} mass", 1)[0]
     if not np.isfinite(mass) or mass < 0:
         raise ValueError(f"{name}: mass must be finite and non-negative, got {mass}")
     inertia = np.zeros((3, 3))
@@ -94,9 +112,12 @@ class _Body:
         return self.inertia - self.mass * (c @ c * np.eye(3) - np.outer(c, c))
 
 
-def load_urdf(path: str | Path, tip: str, base: str | None = None,
-              name: str | None = None) -> SpatialChain:
-    """Build the chain from `base` (default: the root link) to link `tip`; see the module doc."""
+def load_urdf(path: str | Path, tip: str, base: str | None = None, name: str | None = None,
+              flat_joints: str = "freeze") -> SpatialChain:
+    """Build the chain from `base` (default: the root link) to link `tip`; see the module doc
+    (`flat_joints`: "freeze" or "keep" exactly flat trailing joints)."""
+    if flat_joints not in FLAT_JOINTS:
+        raise ValueError(f"flat_joints: expected one of {FLAT_JOINTS}, got {flat_joints!r}")
     path = Path(path)
     try:
         root = ET.parse(path).getroot()
@@ -104,11 +125,11 @@ def load_urdf(path: str | Path, tip: str, base: str | None = None,
         raise ValueError(f"{path}: no such file") from None
     except ET.ParseError as exc:
         raise ValueError(f"{path}: not valid XML ({exc})") from None
-    return chain_from_urdf(root, tip, base, name or root.get("name") or path.stem)
+    return chain_from_urdf(root, tip, base, name or root.get("name") or path.stem, flat_joints)
 
 
 def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
-                    name: str = "robot") -> SpatialChain:
+                    name: str = "robot", flat_joints: str = "freeze") -> SpatialChain:
     links = {link.get("name"): link for link in robot.findall("link")}
     joints = robot.findall("joint")
     parent_of = {}
@@ -140,7 +161,7 @@ def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
         kind = j.get("type")
         if kind in REJECTED:
             raise ValueError(f"joint {j.get('name')!r}: {kind} joints are not supported "
-                             "(revolute, continuous and fixed only)")
+                             "(revolute, continuous and fixed only; choose a base link beyond it)")
         if kind not in ("revolute", "continuous", "fixed"):
             raise ValueError(f"joint {j.get('name')!r}: unknown joint type {kind!r}")
         if j.find("mimic") is not None:
@@ -181,6 +202,15 @@ def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
         fold(bodies[-1], j.find("child").get("link"), rot, pos)
     if len(names) < 1:
         raise ValueError(f"no revolute or continuous joint between {base!r} and {tip!r}")
+    while flat_joints == "freeze" and len(names) > 1 and _flat(axes[-1], pos, bodies[-1]):
+        # fold the last joint's link into the previous one at q = 0; the tip moves with it
+        r, p = origins.pop()
+        body = bodies.pop()
+        bodies[-1].add(r, p, body.mass, body.com(), body.inertia_about_com())
+        pos = p + r @ pos
+        axes.pop(), limits.pop(), names.pop()
+    if sum(b.mass for b in bodies[1:]) <= 0:
+        raise ValueError(f"no <inertial> mass on the moving links between {base!r} and {tip!r}")
     # z-up -> y-up at the boundary: the base frame only
     origin_rot = [r for r, _ in origins]
     origin_xyz = [p for _, p in origins]
@@ -194,10 +224,21 @@ def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
         name=name, joint_names=names)
 
 
+def _flat(axis, tip, body) -> bool:
+    """Whether turning about `axis` (through the frame origin) moves neither the tip nor the
+    body's centre of mass (`FLAT_TOL`)."""
+    norm = np.linalg.norm(axis)
+    if norm == 0:  # SpatialChain.create names the joint
+        return False
+    a = axis / norm
+    return np.linalg.norm(np.cross(tip, a)) <= FLAT_TOL and \
+        np.linalg.norm(np.cross(body.moment, a)) <= FLAT_TOL
+
+
 def example_robot_urdf(robot: str = "panda", file: str = "panda.urdf") -> Path:
     """Path of a URDF in the optional `example-robot-data` wheel (the `robots` extra: its
-    files lie under cmeel.prefix/share/example-robot-data/robots/); ValueError when the wheel
-    or the file is not there."""
+    files lie under cmeel.prefix/share/example-robot-data/robots/{robot}_description/, in
+    urdf/ or robots/); ValueError when the wheel or the file is not there."""
     import importlib.metadata
 
     try:
@@ -205,8 +246,39 @@ def example_robot_urdf(robot: str = "panda", file: str = "panda.urdf") -> Path:
     except importlib.metadata.PackageNotFoundError:
         raise ValueError("example-robot-data is not installed (pip install "
                          "example-robot-data)") from None
-    found = Path(dist.locate_file(
-        f"cmeel.prefix/share/example-robot-data/robots/{robot}_description/urdf/{file}"))
-    if not found.exists():
-        raise ValueError(f"{found}: not in this example-robot-data wheel")
-    return found
+    folder = f"cmeel.prefix/share/example-robot-data/robots/{robot}_description"
+    for sub in ("urdf", "robots"):
+        found = Path(dist.locate_file(f"{folder}/{sub}/{file}"))
+        if found.exists():
+            return found
+    raise ValueError(f"{Path(dist.locate_file(folder))}/urdf/{file}: not in this "
+                     "example-robot-data wheel")
+
+
+class ExampleRobot(NamedTuple):
+    """A serial arm of example-robot-data: its description folder, file, tip and base."""
+
+    robot: str
+    file: str
+    tip: str
+    base: str | None = None  # None: the root link
+
+    def path(self) -> Path:
+        return example_robot_urdf(self.robot, self.file)
+
+    def load(self, **options) -> SpatialChain:
+        """The chain (`load_urdf` options, e.g. flat_joints)."""
+        return load_urdf(self.path(), tip=self.tip, base=self.base, **options)
+
+
+# the arms docs/urdf.md reports on; TIAGo's arms start above the prismatic torso lift
+EXAMPLE_ROBOTS = {
+    "panda": ExampleRobot("panda", "panda.urdf", "panda_hand_tcp"),
+    "xarm7": ExampleRobot("xarm", "xarm7.urdf", "link_eef"),
+    "ur5": ExampleRobot("ur", "ur5_robot.urdf", "tool0"),
+    "kinova": ExampleRobot("kinova", "kinova.urdf", "j2s6s200_end_effector"),
+    "z1": ExampleRobot("z1", "z1.urdf", "link06"),
+    "tiago": ExampleRobot("tiago", "tiago_no_hand.urdf", "arm_tool_link", "torso_lift_link"),
+    "tiago_pro": ExampleRobot("tiago_pro", "tiago_pro.urdf", "arm_left_tool_link",
+                              "torso_lift_link"),
+}

@@ -21,36 +21,52 @@ from .problem import axis_rotation, joint_frames
 
 UP = np.array([0.0, 1.0, 0.0])
 X_AXIS = np.array([[1.0, 0.0, 0.0]])  # the paper's single training ray, (1, 3)
-GEOMETRY_TOL = 1e-9  # relative tolerance of the yaw/pitch axis tests
+# tolerances of the COIN-centre tests: URDF files round their numbers (rpy 1.5708 for pi/2
+# tilts an axis by 4e-6 rad; offsets are given to 0.1 mm or finer)
+AXIS_TOL = 1e-4    # rad: a yaw axis this close to vertical, a pitch axis to horizontal
+OFFSET_TOL = 1e-5  # m: pitch and yaw axes that miss by at most this meet
 DEFAULT_ELEVATIONS = 5   # training grid, chosen by measurement (spatial.coin)
 DEFAULT_AZIMUTHS = 8
 
 
 def coin_centre(chain: SpatialChain) -> np.ndarray:
-    """Where joint 1's vertical (yaw) axis meets joint 2's horizontal (pitch) axis, at q = 0.
+    """Where joint 1's vertical (yaw) axis meets joint 2's horizontal (pitch) axis, at q = 0:
+    the point of the yaw axis nearest to the pitch axis.
 
-    Raises ValueError for a chain without this pair: the yaw + pitch warm start of Fig 7
-    needs both axes through one fixed point (use `multistart_solve` for such chains).
-    """
+    Axes within AXIS_TOL of vertical and horizontal that miss by at most OFFSET_TOL count
+    (URDF files round their numbers; the warm start turns about the actual axes, so a tilt
+    that small costs Newton an iteration). Raises ValueError for a chain without this pair:
+    the yaw + pitch warm start of Fig 7 needs both axes through one fixed point (such chains
+    train an atlas instead, `spatial.train`)."""
     o = np.asarray(chain.origin_xyz)
     rot, axes = np.asarray(chain.origin_rot), np.asarray(chain.axes)
     yaw = rot[0] @ axes[0]
     pitch = rot[0] @ rot[1] @ axes[1]
     name = chain.joint_names
-    tol = GEOMETRY_TOL * max(chain.reach, 1.0)
-    if np.linalg.norm(np.cross(yaw, UP)) > GEOMETRY_TOL:
+    if np.linalg.norm(np.cross(yaw, UP)) > AXIS_TOL:
         raise ValueError(f"spatial COIN needs a vertical (y) yaw axis at joint {name[0]!r}, "
                          f"got {yaw.round(6).tolist()}")
-    if abs(pitch @ UP) > GEOMETRY_TOL:
+    if abs(pitch @ UP) > AXIS_TOL:
         raise ValueError(f"spatial COIN needs a horizontal pitch axis at joint {name[1]!r} "
                          f"after the yaw joint, got {pitch.round(6).tolist()}")
     p1 = o[0] + rot[0] @ o[1]
-    offset = np.cross(UP, pitch)
-    if abs((p1 - o[0]) @ offset) > tol:
+    # o0 + s yaw nearest to p1 + t pitch (the axes are nearly normal: well conditioned)
+    (s, t), *_ = np.linalg.lstsq(np.stack([yaw, -pitch], 1), p1 - o[0], rcond=None)
+    centre = o[0] + s * yaw
+    miss = np.linalg.norm(centre - p1 - t * pitch)
+    if miss > OFFSET_TOL:
         raise ValueError(f"spatial COIN needs the pitch axis of joint {name[1]!r} to meet the "
-                         f"yaw axis of joint {name[0]!r}; they miss by "
-                         f"{abs((p1 - o[0]) @ offset):.3g} m")
-    return np.array([o[0, 0], p1[1], o[0, 2]])
+                         f"yaw axis of joint {name[0]!r}; they miss by {miss:.3g} m")
+    return centre
+
+
+def has_coin_centre(chain: SpatialChain) -> bool:
+    """Whether `coin_centre` finds one (the chain can train rays)."""
+    try:
+        coin_centre(chain)
+    except ValueError:
+        return False
+    return True
 
 
 def direction(elevation, azimuth):

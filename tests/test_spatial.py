@@ -1,6 +1,7 @@
 """Spatial chains, the dense KKT Newton, spatial COIN and tracking (issue 6)."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -151,7 +152,8 @@ def _targets(centre):
 
 def test_rotation_alone_puts_the_training_tip_on_the_target(arm11, table11):
     targets = _targets(table11.centre)[:-2]
-    starts = jax.jit(jax.vmap(sp.warm_starts, (None, None, None, 0)))  # one compile, not eager
+    starts = jax.jit(jax.vmap(functools.partial(sp.warm_starts, n_neighbours=0),  # the rays'
+                              (None, None, None, 0)))  # one compile, not eager
     q0, _ = starts(arm11, table11.device, jnp.asarray(table11.centre), jnp.asarray(targets))
     fk = jax.jit(jax.vmap(jax.vmap(sp.forward_kinematics, (None, 0)), (None, 0)))
     tips = np.asarray(fk(arm11, q0)) - table11.centre  # (T, C, 3): every candidate, both turns

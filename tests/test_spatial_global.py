@@ -74,7 +74,8 @@ def test_multi_ray_training_reproduces_the_one_ray_samples_on_ray_0(table, one_r
     np.testing.assert_array_equal(table.jumps[0], one_ray.jumps[0])
     targets = workspace[0]  # the paper method reads ray 0 alone: the same warm starts
     np.testing.assert_allclose(sp.coin_solve(table, targets, method="paper").eta,
-                               sp.coin_solve(one_ray, targets).eta, atol=SAME_TRAINING)
+                               sp.coin_solve(one_ray, targets, n_neighbours=0).eta,
+                               atol=SAME_TRAINING)
 
 
 def test_both_turns_put_any_posture_on_the_target_direction(chain, table):

@@ -8,8 +8,7 @@ from pathlib import Path
 
 from .options import positive_int
 
-TRAINING_DEFAULTS = {"PlanarArm": {"samples": 200, "seeds": 1024},
-                     "SpatialChain": {"samples": 40, "seeds": 128}}  # `train`'s defaults
+TRAINING_DEFAULTS = {"PlanarArm": {"samples": 200, "seeds": 1024}}  # spatial: per table kind
 
 
 def add_arm_options(parser, arm_help: str, required: bool = False) -> None:
@@ -22,13 +21,16 @@ def add_arm_options(parser, arm_help: str, required: bool = False) -> None:
 def add_training_options(parser, seeds_help: str = "multistart seeds per training sample",
                          devices: bool = True) -> None:
     """--samples, --seeds, --degree, --ignore-limits (and --devices)."""
-    planar, spatial = TRAINING_DEFAULTS["PlanarArm"], TRAINING_DEFAULTS["SpatialChain"]
+    from ..spatial.training import DEFAULTS
+    planar, (ray_samples, ray_seeds), (atlas_samples, atlas_seeds) = \
+        TRAINING_DEFAULTS["PlanarArm"], DEFAULTS["rays"], DEFAULTS["atlas"]
     parser.add_argument("--samples", type=positive_int,
-                        help=f"training samples along each training ray (default "
-                             f"{planar['samples']} planar, {spatial['samples']} spatial)")
+                        help=f"training samples along each training ray, or atlas samples "
+                             f"(default {planar['samples']} planar, {ray_samples} spatial rays, "
+                             f"{atlas_samples} atlas)")
     parser.add_argument("--seeds", type=positive_int,
                         help=f"{seeds_help} (default {planar['seeds']} planar, "
-                             f"{spatial['seeds']} spatial)")
+                             f"{ray_seeds} spatial rays, {atlas_seeds} atlas)")
     parser.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
     parser.add_argument("--ignore-limits", action="store_true",
                         help="solve without the arm's joint limits (default: respect them)")
@@ -74,9 +76,12 @@ def resolve_arm(spec: str, tip: str | None = None, base: str | None = None,
 
 
 def training_options(arm, samples: int | None, seeds: int | None) -> tuple[int, int]:
-    """--samples / --seeds, or the defaults of the arm's kind."""
-    defaults = TRAINING_DEFAULTS[type(arm).__name__]
-    return samples or defaults["samples"], seeds or defaults["seeds"]
+    """--samples / --seeds, or the defaults of the arm's kind (spatial: of its table kind)."""
+    from ..spatial import SpatialChain
+    from ..spatial.training import training_defaults
+    default_samples, default_seeds = training_defaults(arm) if isinstance(arm, SpatialChain) \
+        else TRAINING_DEFAULTS["PlanarArm"].values()
+    return samples or default_samples, seeds or default_seeds
 
 
 def devices_for(arm, spec: str | None):
@@ -109,6 +114,6 @@ def table_for(arm, table_path: str | None, samples: int, seeds: int, degree: int
     from ..api import load_table
     if table_path:
         return load_table(table_path, arm)
-    print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds on each "
-          "training ray; save a table with `coin-jax train` to skip this)", file=sys.stderr)
+    print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds; save a "
+          "table with `coin-jax train` to skip this)", file=sys.stderr)
     return train_table(arm, samples, seeds, degree, devices)

@@ -25,16 +25,14 @@ def run(args) -> None:
     check_output_file(args.out)
     table = train_table(arm, samples, seeds, args.degree, devices)
     table.save(args.out)
-    residual = float(np.max(np.asarray(table.fits.residual)[..., :arm.n]))
     if isinstance(arm, PlanarArm):
-        where = (f"{len(table.directions)} rays from the base, family jumps on the x-axis at "
-                 f"R = {[round(r, 4) for r in table.jump_radii(0)]}")
+        residual = float(np.max(np.asarray(table.fits.residual)[..., :arm.n]))
+        where = (f"{len(table.radii)} samples x {seeds} seeds on {len(table.directions)} rays "
+                 f"from the base, family jumps on the x-axis at R = "
+                 f"{[round(r, 4) for r in table.jump_radii(0)]}; max fit residual q "
+                 f"{residual:.2e} rad")
     else:
-        where = (f"{len(table.directions)} rays from the COIN centre "
-                 f"{np.round(table.centre, 4).tolist()}, R = {table.radii[0]:.3f}..."
-                 f"{table.radii[-1]:.3f} m, {int(np.sum(table.jumps))} family jumps")
+        where = table.describe()
     limited = bool(np.isfinite(np.asarray(arm.joint_limits)).any())
     print(f"trained {arm.name} ({arm.KIND}, {arm.n} joints"
-          f"{', within its joint limits' * limited}): "
-          f"{len(table.radii)} samples x {seeds} seeds on {where}; max fit residual q "
-          f"{residual:.2e} rad -> {args.out}")
+          f"{', within its joint limits' * limited}): {where} -> {args.out}")

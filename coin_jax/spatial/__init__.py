@@ -4,15 +4,16 @@ The problem is eq 3 with m = 3: min eta(q) s.t. h(q) = P_d - FK(q) = 0, q the re
 angles. Modules, in the order data flows: `chain` (model), `urdf` (chains from URDF files),
 `problem` (FK, eta, Lagrangian and its closed-form derivatives), `newton` (KKT Newton within
 the joint limits, multistart), `geometry` (COIN centre, ray directions, the yaw + pitch turn),
-`training` (rays and the `SpatialTable`), `coin` (the online solve and its fallback),
-`tracking` (trajectories), `presets`. The names match `coin_jax.planar`'s: `train`,
-`coin_solve`, `solve_with_fallback`, `multistart_solve`, `SpatialTable.save` / `load`.
+`atlas` (solved samples over the workspace, for chains without a COIN centre or with joint
+limits), `training` (rays or an atlas, and the `SpatialTable`), `coin` (the online solve and
+its fallback), `tracking` (trajectories), `presets`. The names match `coin_jax.planar`'s:
+`train`, `coin_solve`, `solve_with_fallback`, `multistart_solve`, `SpatialTable.save` / `load`.
 """
 
 from .chain import MIN_JOINTS, SpatialChain, without_limits
 from .coin import METHODS, coin_solve, solve_with_fallback, warm_starts
-from .geometry import (X_AXIS, coin_centre, direction, pitch_reach, random_targets,
-                       rotate_posture, sphere_directions)
+from .geometry import (X_AXIS, coin_centre, direction, has_coin_centre, pitch_reach,
+                       random_targets, rotate_posture, sphere_directions)
 from .newton import active_limits, multistart_solve, newton_solve, random_postures
 from .presets import (chain_from_planar, spatial11, spatial_preset_descriptions, spatial_presets,
                       turntable_chain)
@@ -21,7 +22,7 @@ from .problem import (TippingAxis, axis_rotation, com_positions, constraint, for
                       lateral_axis, moment_scale, moment_vector, multiplier_estimate,
                       reduced_hessian_min_eig, target_reachable, tilting_moment, tip_transform)
 from .tracking import Track, circle, line, track, trefoil
-from .training import RayFit, SpatialTable, train
+from .training import SpatialTable, WarmStartData, default_kind, train
 from .urdf import example_robot_urdf, load_urdf
 
 __all__ = [
@@ -31,9 +32,9 @@ __all__ = [
     "lagrangian_derivatives", "lateral_axis", "line", "load_urdf", "moment_scale",
     "moment_vector", "multiplier_estimate", "multistart_solve", "newton_solve", "pitch_reach",
     "random_targets",
-    "random_postures", "RayFit", "reduced_hessian_min_eig", "rotate_posture",
+    "random_postures", "reduced_hessian_min_eig", "rotate_posture",
     "solve_with_fallback", "spatial11", "spatial_preset_descriptions", "spatial_presets",
     "SpatialChain", "SpatialTable", "sphere_directions", "target_reachable", "tilting_moment",
     "tip_transform", "TippingAxis", "Track", "track", "train", "trefoil", "turntable_chain",
-    "warm_starts", "without_limits",
+    "warm_starts", "WarmStartData", "without_limits", "default_kind", "has_coin_centre",
 ]

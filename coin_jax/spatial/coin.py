@@ -23,6 +23,13 @@ about twice the cost of 3 candidates. On 600 targets (24 x 64 tables, rays ranke
 alone) 6 rays (`sphere_directions(3, 4)`) with the 3 nearest and both turns also reached
 100 %, but direct turns only 99.67 % (22 rays: 100 %), in a median 9 iterations against 6:
 more rays mainly buy margin and fewer iterations; training cost grows with K.
+
+Every table also warm-starts from its nearest solved samples in task space (ray samples,
+atlas samples, extra samples; `atlas.neighbour_starts`), as they are: within the joint limits
+and in the basin of a target close by, where a turned posture may be neither (an atlas table,
+`training`, has no rays and only these). `solve_with_fallback` then restarts the answers that meet a
+limit of a wide joint from the other limit (`atlas.improve_by_hops`: a cheap catch of worse
+local minima) before the multistart takes the targets where nothing converged.
 """
 
 from __future__ import annotations
@@ -35,55 +42,70 @@ from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import evaluate_fit
 from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions
+from .atlas import improve_by_hops, neighbour_starts
 from .chain import SpatialChain
 from .geometry import pitch_circle, rotate_posture, turnable
 from .newton import check_targets, multistart_solve, newton_solve
 from .problem import TippingAxis, lateral_axis, multiplier_estimate
-from .training import RayFit, SpatialTable
+from .training import SpatialTable, WarmStartData
 
 METHODS = ("coin", "paper")
 DEFAULT_CANDIDATES = 3   # nearest rays tried per target, each turned directly and over the top
+# nearest samples tried per target: a ray table's rotated rays do most of the work; an
+# atlas has only its samples (Panda, a 2,000-sample atlas, 200 targets: the 4 nearest reached
+# the 512-seed optimum on 92 %, 8: 97.5 %, 16: 97.5 %, 8 with distinct postures: 98.5 %)
+DEFAULT_NEIGHBOURS = {"rays": 2, "atlas": 8}
 
 
-def warm_starts(chain: SpatialChain, fit: RayFit, centre, target, axis=None,
-                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True):
-    """Fig 7 warm starts for one target (3,), q0 (C, n) and lam0 (C, 3) by least squares.
+def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=None,
+                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
+                n_neighbours: int | None = None):
+    """Warm starts for one target (3,), q0 (C, n) and lam0 (C, 3).
 
-    The training postures at R = |P - c| of the n_candidates rays nearest to the target's
-    direction (by angle), each turned onto it (`rotate_posture`), directly and, with
-    `over_the_top`, also over the top; rays whose posture the turn cannot put exactly on the
-    target's direction (`turnable`) rank after all others. With extra samples also the
-    nearest one (by distance), turned onto the target's direction.
-    C = min(n_candidates, K) (twice that over the top), + 1 with extra samples."""
-    d = target - centre
-    radius = jnp.linalg.norm(d)
-    u = d / jnp.maximum(radius, jnp.finfo(radius.dtype).tiny)
-    beta = jnp.arctan2(u[1], jnp.hypot(u[0], u[2]))
-    gamma = jnp.arctan2(u[2], u[0])
-    n_rays = min(n_candidates, fit.directions.shape[0])
-    q_rays = jax.vmap(lambda k: evaluate_fit(fit.fits, radius, k)[:chain.n])(
-        jnp.arange(fit.directions.shape[0]))
-    exact = jax.vmap(lambda q: turnable(pitch_circle(chain, centre, q), beta))(q_rays)
-    # cos(angle) is in [-1, 1]: rays whose turn is exact rank before all others
-    nearest = jax.lax.top_k(fit.directions @ u + 3.0 * exact, n_rays)[1]
-    q_train = q_rays[nearest]
-    turn = jax.vmap(rotate_posture, (None, None, 0, None, None, None))
-    q0 = [turn(chain, centre, q_train, beta, gamma, flip)
-          for flip in ((False, True) if over_the_top else (False,))]
-    if fit.extra_targets.shape[0]:
-        e = jnp.argmin(jnp.linalg.norm(fit.extra_targets - target, axis=-1))
-        q0.append(rotate_posture(chain, centre, fit.extra_q[e], beta, gamma)[None])
-    q0 = jnp.concatenate(q0)
-    return q0, jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0, axis)
+    Rays (Fig 7): the training postures at R = |P - c| of the n_candidates rays nearest to
+    the target's direction (by angle), each turned onto it (`rotate_posture`), directly and,
+    with `over_the_top`, also over the top; rays whose posture the turn cannot put exactly
+    on the target's direction (`turnable`) rank after all others; lam0 by least squares.
+    Samples: the optima of the n_neighbours nearest samples with distinct postures, as they
+    are, with their lam (`atlas.neighbour_starts`; default `DEFAULT_NEIGHBOURS` of the
+    table's kind): within the limits, and in the basin of a target close by.
+    C = min(n_neighbours, S) + min(n_candidates, K) (twice that over the top)."""
+    n_rays = data.directions.shape[0]
+    n_neighbours = min(DEFAULT_NEIGHBOURS["rays" if n_rays else "atlas"]
+                       if n_neighbours is None else n_neighbours, data.samples.shape[0])
+    q0, lam0 = [], []
+    if n_neighbours:
+        q_near, lam_near = neighbour_starts(chain, data.samples, data.sample_q, data.sample_lam,
+                                            target, n_neighbours)
+        q0.append(q_near)
+        lam0.append(lam_near)
+    if n_rays:
+        d = target - centre
+        radius = jnp.linalg.norm(d)
+        u = d / jnp.maximum(radius, jnp.finfo(radius.dtype).tiny)
+        beta = jnp.arctan2(u[1], jnp.hypot(u[0], u[2]))
+        gamma = jnp.arctan2(u[2], u[0])
+        q_rays = jax.vmap(lambda k: evaluate_fit(data.fits, radius, k)[:chain.n])(
+            jnp.arange(n_rays))
+        exact = jax.vmap(lambda q: turnable(pitch_circle(chain, centre, q), beta))(q_rays)
+        # cos(angle) is in [-1, 1]: rays whose turn is exact rank before all others
+        nearest = jax.lax.top_k(data.directions @ u + 3.0 * exact,
+                                min(n_candidates, n_rays))[1]
+        turn = jax.vmap(rotate_posture, (None, None, 0, None, None, None))
+        for flip in (False, True) if over_the_top else (False,):
+            q0.append(turn(chain, centre, q_rays[nearest], beta, gamma, flip))
+            lam0.append(jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0[-1], axis))
+    return jnp.concatenate(q0), jnp.concatenate(lam0)
 
 
-@jax.jit(static_argnames=("options", "n_candidates", "over_the_top"))
-def coin_batch(chain, fit: RayFit, centre, targets, options, axis,
-               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True):
+@jax.jit(static_argnames=("options", "n_candidates", "over_the_top", "n_neighbours"))
+def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
+               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
+               n_neighbours: int | None = None):
     """Every candidate of every target (T, 3) as one flat vmapped Newton batch, then the
     lowest-eta converged strict minimum per target (`best_candidate`)."""
-    q0, lam0 = jax.vmap(warm_starts, (None, None, None, 0, None, None, None))(
-        chain, fit, centre, targets, axis, n_candidates, over_the_top)
+    q0, lam0 = jax.vmap(warm_starts, (None, None, None, 0, None, None, None, None))(
+        chain, data, centre, targets, axis, n_candidates, over_the_top, n_neighbours)
     t, c, n = q0.shape
     flat = jax.vmap(newton_solve, (None, 0, 0, 0, None, None))(
         chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3),
@@ -93,36 +115,45 @@ def coin_batch(chain, fit: RayFit, centre, targets, options, axis,
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
                options: SolverOptions = SolverOptions(), n_candidates: int = DEFAULT_CANDIDATES,
-               axis: TippingAxis | None = None, over_the_top: bool = True) -> Solution:
+               axis: TippingAxis | None = None, over_the_top: bool = True,
+               n_neighbours: int | None = None) -> Solution:
     """COIN for targets (T, 3) in the base frame, one jitted call.
 
-    coin (default): the n_candidates nearest rays (and the nearest extra sample) of every
-        target, each turned directly and (`over_the_top`) over the top, all in one batch; the
-        lowest-eta converged minimum wins.
-    paper: the x-axis ray alone (Fig 7's warm start), turned directly and over the top."""
+    coin (default): every warm start of `warm_starts` (the n_candidates nearest rays turned
+        directly and over the top, and the n_neighbours nearest samples), all in one batch;
+        the lowest-eta converged minimum wins.
+    paper: the x-axis ray alone (Fig 7's warm start), turned directly and over the top (ray
+        tables only)."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     if n_candidates < 1:
         raise ValueError(f"n_candidates: expected >= 1, got {n_candidates}")
+    if n_neighbours is not None and n_neighbours < 0:
+        raise ValueError(f"n_neighbours: expected >= 0, got {n_neighbours}")
     axis = lateral_axis() if axis is None else axis
     paper = method == "paper"
     return coin_batch(table.arm, table.paper_fit() if paper else table.device,
                       jnp.asarray(table.centre), check_targets(targets), options, axis,
-                      1 if paper else n_candidates, paper or over_the_top)
+                      1 if paper else n_candidates, paper or over_the_top, n_neighbours)
 
 
 def solve_with_fallback(table: SpatialTable, targets, *, method: str = "coin",
                         options: SolverOptions = SolverOptions(),
                         n_candidates: int = DEFAULT_CANDIDATES, fallback_seeds: int = FALLBACK_SEEDS,
                         seed: int = 0, progress: bool = False, axis: TippingAxis | None = None,
-                        over_the_top: bool = True):
-    """COIN, then a small multistart (II.E) on the compacted batch of the targets whose
-    candidates all failed; unreachable or non-finite targets are not retried. Returns the
-    merged `Solution` (NumPy arrays) and the `SolvePath` per task; store the fallback's
-    answers with `SpatialTable.with_extra_samples`."""
+                        over_the_top: bool = True, n_neighbours: int | None = None):
+    """COIN, then seam hops of the answers at a wide joint's limit (`atlas.improve_by_hops`;
+    not for method paper), then a small multistart (II.E) on the compacted batch of the
+    targets whose candidates all failed; unreachable or non-finite targets are not retried.
+    Returns the merged `Solution` (NumPy arrays) and the `SolvePath` per task (a hop keeps
+    WARM_START); store the fallback's answers with `SpatialTable.with_extra_samples`."""
     targets = np.asarray(check_targets(targets))
     sol = as_numpy(coin_solve(table, targets, method=method, options=options,
-                              n_candidates=n_candidates, axis=axis, over_the_top=over_the_top))
+                              n_candidates=n_candidates, axis=axis, over_the_top=over_the_top,
+                              n_neighbours=n_neighbours))
+    axis = lateral_axis() if axis is None else axis
+    if method != "paper":
+        improve_by_hops(table.arm, targets, sol, options, axis)
     path = retry_failures(sol, targets, lambda t: multistart_solve(
         table.arm, t, n_seeds=fallback_seeds, seed=seed, progress=progress, axis=axis))
     return sol, path

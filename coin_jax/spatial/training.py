@@ -1,11 +1,17 @@
-"""Spatial training (eq 19): global optima along rays from the COIN centre, their piecewise
-fits, and the `SpatialTable`.
+"""Spatial training (eq 19) and the `SpatialTable`, of one of two kinds:
 
-The paper trains one posture along the x-axis. The default trains K rays on a grid of
-elevations and azimuths (`geometry.sphere_directions`; ray 0 is the x-axis, so the paper's
-one-ray method stays available): a multistart at every radius of every ray, then
-continuation along each ray keeps the branch wherever it reaches the multistart optimum, and
-jumps split each ray's piecewise fit (`core.fits`).
+rays: global optima along rays from the COIN centre and their piecewise fits. The paper trains
+    one posture along the x-axis; the default trains K rays on a grid of elevations and
+    azimuths (`geometry.sphere_directions`; ray 0 is the x-axis, so the paper's one-ray method
+    stays available): a multistart at every radius of every ray, then continuation along each
+    ray keeps the branch wherever it reaches the multistart optimum, and jumps split each
+    ray's piecewise fit (`core.fits`).
+atlas: global optima at sample targets covering the reachable workspace (`atlas`), for chains
+    without a COIN centre or with joint limits, where turning a posture about the centre
+    leaves the limits or the basin: on the Franka Panda within its limits a 22-ray table
+    reached the 512-seed optimum on 78 % of random targets (bench/spatial_global.py), the
+    atlas on 99.5 % (bench/urdf_arms.py).
+`train` picks the kind (`default_kind`); both kinds warm-start from their nearest samples too.
 """
 
 from __future__ import annotations
@@ -23,27 +29,37 @@ from ..core.angles import wrap_angle
 from ..core.fits import PolyFit, fit_piecewise, stack_fits
 from ..core.solution import MULTISTART_OPTIONS, Status
 from ..core.table_file import load_table, register, save_table
+from .atlas import refine, sample_targets
 from .chain import SpatialChain
-from .geometry import X_AXIS, check_directions, coin_centre, pitch_reach, sphere_directions
+from .geometry import (X_AXIS, check_directions, coin_centre, has_coin_centre, pitch_reach,
+                       sphere_directions)
 from .newton import multistart_solve, newton_solve
+from .problem import lateral_axis
 
 SAME_ETA_TOL = 1e-6  # kg m: a continued sample this close to the multistart eta keeps the branch
+KINDS = ("rays", "atlas")
+# (n_samples, n_seeds) of `train`: samples per ray, or atlas samples in all. The atlas's
+# neighbour rounds make up for its few seeds (module doc of `atlas`); 2048 samples train the
+# 7-joint Panda in about 3 minutes on 2 cores
+DEFAULTS = {"rays": (40, 128), "atlas": (2048, 32)}
+ATLAS_NEIGHBOURS = 8  # nearest samples each atlas sample is solved again from, per round
 
 
-class RayFit(NamedTuple):
+class WarmStartData(NamedTuple):
     """What the jitted warm start reads from a `SpatialTable` (one pytree of arrays)."""
 
-    fits: PolyFit               # sigma_k(R) = [q, lam] per ray, leading axis K
+    fits: PolyFit               # sigma_k(R) = [q, lam] per ray, leading axis K (K = 0: atlas)
     directions: jax.Array       # (K, 3) unit ray directions
-    extra_targets: jax.Array    # (E, 3) targets the fallback solved
-    extra_q: jax.Array          # (E, n)
-    extra_lam: jax.Array        # (E, 3)
+    samples: jax.Array          # (S, 3) every solved target: ray samples, atlas, extra samples
+    sample_q: jax.Array         # (S, n) their optima
+    sample_lam: jax.Array       # (S, 3)
 
 
 @register(SpatialChain)
 @dataclasses.dataclass(frozen=True)
 class SpatialTable:
-    """Global optima along K rays from the COIN centre and their piecewise fits.
+    """Global optima along K rays from the COIN centre and their piecewise fits (kind
+    "rays"), or at A sample targets over the workspace (kind "atlas", no rays: K = 0).
 
     Ray k points along directions[k] (ray 0: the x-axis, the paper's training axis); samples
     without a strict minimum have NaN eta and are left out of the fit. The extra samples are
@@ -51,7 +67,7 @@ class SpatialTable:
 
     KIND: ClassVar[str] = "spatial"
     arm: SpatialChain
-    centre: np.ndarray   # (3,) COIN centre, m
+    centre: np.ndarray   # (3,) COIN centre (atlas: joint 1's position), m
     radii: np.ndarray    # (S,) m, the same on every ray
     q: np.ndarray        # (K, S, n) joint angles, continuous along R on each ray
     lam: np.ndarray      # (K, S, 3)
@@ -63,26 +79,54 @@ class SpatialTable:
     extra_targets: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     extra_q: np.ndarray | None = None  # (E, n); None: no extra samples
     extra_lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    kind: str = "rays"   # "rays" | "atlas"
+    atlas_targets: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    atlas_q: np.ndarray | None = None  # (A, n); None: no atlas
+    atlas_lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    atlas_eta: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self):
-        if self.extra_q is None:
-            object.__setattr__(self, "extra_q", np.zeros((0, self.arm.n)))
+        for field in ("extra_q", "atlas_q"):
+            if getattr(self, field) is None:
+                object.__setattr__(self, field, np.zeros((0, self.arm.n)))
 
     @functools.cached_property
-    def device(self) -> RayFit:
+    def device(self) -> WarmStartData:
         """The warm start's data as one pytree of device arrays (what `coin.warm_starts`
         takes), converted once per table, not per call; built eagerly even when first asked
-        for inside a traced function, so no tracer is cached."""
+        for inside a traced function, so no tracer is cached. Its samples are every solved
+        target of the table: the found ray samples, the atlas and the extra samples."""
+        found = np.isfinite(np.asarray(self.eta))
+        rays = (np.asarray(self.centre) + np.asarray(self.radii)[None, :, None]
+                * np.asarray(self.directions)[:, None, :])[found]
+        parts = [(rays, np.asarray(self.q)[found], np.asarray(self.lam)[found]),
+                 (self.atlas_targets, self.atlas_q, self.atlas_lam),
+                 (self.extra_targets, self.extra_q, self.extra_lam)]
         with jax.ensure_compile_time_eval():
-            return RayFit(PolyFit(*(jnp.asarray(a) for a in self.fits)),
-                          jnp.asarray(self.directions), jnp.asarray(self.extra_targets),
-                          jnp.asarray(self.extra_q), jnp.asarray(self.extra_lam))
+            return WarmStartData(PolyFit(*(jnp.asarray(a) for a in self.fits)),
+                                 jnp.asarray(self.directions),
+                                 *(jnp.asarray(np.concatenate([np.asarray(p[i]) for p in parts]))
+                                   for i in range(3)))
 
-    def paper_fit(self) -> RayFit:
-        """Ray 0 alone and no extra samples: the paper's one-axis warm start."""
-        rays = self.device
-        return RayFit(PolyFit(*(a[:1] for a in rays.fits)), rays.directions[:1],
-                      rays.extra_targets[:0], rays.extra_q[:0], rays.extra_lam[:0])
+    def paper_fit(self) -> WarmStartData:
+        """Ray 0 alone and no samples: the paper's one-axis warm start (ray tables only)."""
+        if self.kind != "rays":
+            raise ValueError("method paper: needs a table of kind 'rays' (the paper's "
+                             "training axis); this one is an atlas")
+        data = self.device
+        return WarmStartData(PolyFit(*(a[:1] for a in data.fits)), data.directions[:1],
+                             data.samples[:0], data.sample_q[:0], data.sample_lam[:0])
+
+    def describe(self) -> str:
+        """One line on what the table holds (the CLI prints it)."""
+        if self.kind == "atlas":
+            return (f"an atlas of {len(self.atlas_eta)} optimal postures ({self.n_seeds} "
+                    f"seeds each, then neighbour rounds) over the workspace")
+        residual = float(np.max(np.asarray(self.fits.residual)[..., :self.arm.n]))
+        return (f"{len(self.radii)} samples x {self.n_seeds} seeds on {len(self.directions)} "
+                f"rays from the COIN centre {np.round(self.centre, 4).tolist()}, "
+                f"R = {self.radii[0]:.3f}...{self.radii[-1]:.3f} m, {int(np.sum(self.jumps))} "
+                f"family jumps; max fit residual q {residual:.2e} rad")
 
     def with_extra_samples(self, targets, q, lam) -> "SpatialTable":
         """A table that also remembers these solved targets (T, 3), postures (T, n) and
@@ -114,6 +158,17 @@ class SpatialTable:
         SpatialChain.create(**{f.name: getattr(chain, f.name)
                                for f in dataclasses.fields(SpatialChain)})
         n = chain.n
+        if self.kind not in KINDS:
+            raise ValueError(f"kind: expected one of {KINDS}, got {self.kind!r}")
+        a = len(self.atlas_eta)
+        if np.shape(self.atlas_eta) != (a,) or np.shape(self.atlas_targets) != (a, 3) or \
+                np.shape(self.atlas_q) != (a, n) or np.shape(self.atlas_lam) != (a, 3):
+            raise ValueError(f"atlas: expected targets ({a}, 3), q ({a}, {n}), lam ({a}, 3), "
+                             f"got {np.shape(self.atlas_targets)}, {np.shape(self.atlas_q)}, "
+                             f"{np.shape(self.atlas_lam)}")
+        if (self.kind == "atlas") != (a > 0) or (self.kind == "rays") != (len(self.directions) > 0):
+            raise ValueError(f"a {self.kind} table needs its own samples ({a} atlas samples, "
+                             f"{len(self.directions)} rays)")
         if np.shape(self.centre) != (3,):
             raise ValueError(f"centre: expected shape (3,), got {np.shape(self.centre)}")
         if np.shape(self.q)[-1:] != (n,) or np.shape(self.lam)[-1:] != (3,):
@@ -170,8 +225,71 @@ def _continue_rays(chain, targets, found, q, lam, eta):
     return q, lam, eta
 
 
-def train(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128, degree: int = 10,
-          seed: int = 0, progress: bool = False, radii=None, directions=None) -> SpatialTable:
+def default_kind(chain: SpatialChain) -> str:
+    """rays for a chain with a COIN centre and no finite joint limit (the paper's setting),
+    else atlas (module doc)."""
+    limited = bool(np.isfinite(np.asarray(chain.joint_limits)).any())
+    return "rays" if has_coin_centre(chain) and not limited else "atlas"
+
+
+def training_defaults(chain: SpatialChain, kind: str | None = None) -> tuple[int, int]:
+    """(n_samples, n_seeds) that `train` uses for this chain (and kind)."""
+    return DEFAULTS[kind or default_kind(chain)]
+
+
+def train(chain: SpatialChain, *, kind: str | None = None, n_samples: int | None = None,
+          n_seeds: int | None = None, degree: int = 10, seed: int = 0, progress: bool = False,
+          radii=None, directions=None) -> SpatialTable:
+    """Train a table of `kind` (default `default_kind`): "rays" (`train_rays`: n_samples
+    radii per ray, `radii` and `directions` as there) or "atlas" (`train_atlas`: n_samples
+    targets). Defaults of n_samples and n_seeds per kind: `DEFAULTS`. `progress` reports on
+    stderr."""
+    kind = kind or default_kind(chain)
+    if kind not in KINDS:
+        raise ValueError(f"kind: expected one of {KINDS}, got {kind!r}")
+    samples, seeds = DEFAULTS[kind]
+    samples, seeds = n_samples or samples, n_seeds or seeds
+    if kind == "atlas":
+        if radii is not None or directions is not None:
+            raise ValueError("radii, directions: only for a table of kind 'rays'")
+        return train_atlas(chain, n_samples=samples, n_seeds=seeds, seed=seed,
+                           progress=progress)
+    return train_rays(chain, n_samples=samples, n_seeds=seeds, degree=degree, seed=seed,
+                      progress=progress, radii=radii, directions=directions)
+
+
+def train_atlas(chain: SpatialChain, *, n_samples: int, n_seeds: int, seed: int = 0,
+                n_neighbours: int = ATLAS_NEIGHBOURS, progress: bool = False) -> SpatialTable:
+    """An atlas (`atlas` module doc): n_samples targets, the tips of random postures within
+    the limits; a multistart of n_seeds at each, then neighbour rounds (`atlas.refine`)
+    until no sample improves. Samples where nothing converged are dropped."""
+    if n_samples < 2:
+        raise ValueError(f"n_samples: an atlas needs at least 2 samples, got {n_samples}")
+    targets = sample_targets(chain, n_samples, seed)
+    sol = multistart_solve(chain, targets, n_seeds=n_seeds, seed=seed, progress=progress)
+    sol = refine(chain, targets, sol, n_neighbours, MULTISTART_OPTIONS, lateral_axis(),
+                 progress)
+    ok = sol.status == Status.CONVERGED
+    if not ok.any():
+        raise ValueError(f"training: the multistart found no minimum at any of {n_samples} "
+                         "atlas targets; raise n_seeds")
+    n = chain.n
+    return SpatialTable(chain, np.asarray(chain.origin_xyz[0]), np.zeros(0), np.zeros((0, 0, n)),
+                        np.zeros((0, 0, 3)), np.zeros((0, 0)), np.zeros((0, 0), bool),
+                        _no_fits(n, 0), n_seeds, np.zeros((0, 3)), kind="atlas",
+                        atlas_targets=targets[ok], atlas_q=sol.q[ok], atlas_lam=sol.lam[ok],
+                        atlas_eta=sol.eta[ok])
+
+
+def _no_fits(n: int, degree: int) -> PolyFit:
+    """The fits of zero rays (one empty segment each)."""
+    return PolyFit(np.zeros((0, 2)), np.zeros((0, 1)), np.ones((0, 1)),
+                   np.zeros((0, 1, n + 3, degree + 1)), np.zeros((0, 1, n + 3)))
+
+
+def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
+               degree: int = 10, seed: int = 0, progress: bool = False, radii=None,
+               directions=None) -> SpatialTable:
     """Train along rays from the COIN centre (eq 19): multistart at every radius of every ray
     (one batched call), then continuation along each ray keeps the branch wherever it reaches
     the multistart optimum; jumps split each ray's piecewise fit (`core.fits`).

@@ -1,0 +1,182 @@
+"""An atlas of optimal postures over the workspace: warm starts for any serial chain.
+
+Rays about a COIN centre (`training`) need a vertical yaw axis meeting a horizontal pitch
+axis, and turning a posture about them may leave the joint limits. An atlas needs neither:
+sample targets covering the reachable workspace (tips of random postures within the limits,
+reachable by construction), each solved globally, and a query starts Newton from the optima
+of its nearest samples in task space (`neighbour_starts`).
+
+Training (`refine`): a multistart at every sample, then rounds in which every sample whose
+neighbourhood changed is solved again from its nearest samples' optima and from the seam
+hops of its own (`seam_hops`), until no sample improves: an optimum found anywhere spreads to
+wherever it is optimal. Measured on the Franka Panda (2,048 samples, 32 seeds each): the
+first round improved 28 % of the samples, the sixth none.
+
+Seam hops: a joint whose limits span more than half a turn (the Panda's +-2.9 rad) splits one
+physical neighbourhood into two basins, at its two limits 2 pi - (hi - lo) apart. An optimum
+at one limit can be beaten from the other: the hop restarts Newton there. On the Panda
+(200 targets) hopping the answers of 8 nearest samples raised the share that reaches the
+512-seed optimum from 98.5 % to 99.5 %.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core.angles import wrap_angle
+from ..core.batching import chunked
+from ..core.interior import ACTIVE_TOL, free_joints
+from ..core.selection import best_candidate
+from ..core.solution import Solution, SolverOptions, Status
+from .chain import SpatialChain
+from .newton import newton_solve, random_postures
+from .problem import forward_kinematics
+
+POOL = 32         # nearest samples a query's candidates are chosen from
+DISTINCT = 0.5    # rad: a candidate differs from every nearer one by this much in some joint
+IMPROVE_TOL = 1e-9  # kg m: a lower eta than this counts as an improvement in training
+MAX_ROUNDS = 30   # training rounds at most (the Panda settles in 6)
+CHUNK = 64        # tasks per compiled batch of the training's and the hops' Newton solves
+
+
+def sample_targets(chain: SpatialChain, n: int, seed: int) -> np.ndarray:
+    """Tips of n random postures uniform within the joint limits, (n, 3): reachable. Their
+    postures are not the seeds of a multistart with the same seed (`multistart_solve`)."""
+    q = random_postures(chain, jax.random.fold_in(jax.random.PRNGKey(seed), 1), n)
+    return np.asarray(jax.vmap(forward_kinematics, (None, 0))(chain, q))
+
+
+def nearest(points, queries, k: int, exclude_self: bool = False) -> np.ndarray:
+    """Indices (Q, k) of the k points (P, 3) nearest to each query (Q, 3), nearest first;
+    with `exclude_self` (queries are the points) a point is not its own neighbour."""
+    points, queries = np.asarray(points), np.asarray(queries)
+    out = np.empty((len(queries), k), dtype=np.int64)
+    for i in range(0, len(queries), 1024):  # bounded memory: 1024 x P distances at a time
+        d = np.sum((queries[i:i + 1024, None] - points[None]) ** 2, -1)
+        if exclude_self:
+            d[np.arange(len(d)), np.arange(i, i + len(d))] = np.inf
+        part = np.argpartition(d, k - 1, axis=1)[:, :k]
+        order = np.argsort(np.take_along_axis(d, part, 1), axis=1, kind="stable")
+        out[i:i + 1024] = np.take_along_axis(part, order, 1)
+    return out
+
+
+def neighbour_starts(chain: SpatialChain, samples, sample_q, sample_lam, target, count: int):
+    """Starts (count, n) and multipliers (count, 3) for one target (3,): the stored optima of
+    the nearest samples (S, ...) whose postures differ from every nearer one in the POOL
+    nearest by DISTINCT, nearest first; where fewer differ, the nearest of the others fill
+    in. Jittable; count <= S."""
+    pool = jax.lax.top_k(-jnp.sum((samples - target) ** 2, -1), min(POOL, samples.shape[0]))[1]
+    q = sample_q[pool]
+    d = q[:, None] - q[None]
+    d = jnp.where(free_joints(chain.joint_limits), wrap_angle(d), d)
+    close = jnp.max(jnp.abs(d), -1) < DISTINCT
+    repeat = jnp.any(jnp.tril(close, -1), 1)  # like a nearer sample of the pool
+    pick = pool[jnp.argsort(repeat, stable=True)[:count]]
+    return sample_q[pick], sample_lam[pick]
+
+
+def wide_joints(chain: SpatialChain) -> np.ndarray:
+    """Joints whose finite limits span more than half a turn and less than a whole one: the
+    two limits are physically nearer to each other than through the range (`seam_hops`)."""
+    lo, hi = np.asarray(chain.joint_limits).T
+    return np.flatnonzero(np.isfinite(lo) & np.isfinite(hi) & (hi - lo > np.pi)
+                          & (hi - lo < 2 * np.pi))
+
+
+def seam_hops(chain: SpatialChain, q):
+    """Restarts (..., H, n) of postures q (..., n): one per wide joint (`wide_joints`), with
+    that joint moved from the limit it meets to the other one (Newton moves it inside), and
+    whether that joint meets a limit at all (..., H); where it does not, the start is q."""
+    wide = wide_joints(chain)
+    lo, hi = (np.asarray(chain.joint_limits)[wide, i] for i in (0, 1))
+    q = jnp.asarray(q)
+    at = q[..., wide]
+    at_lo, at_hi = jnp.abs(at - lo) <= ACTIVE_TOL, jnp.abs(at - hi) <= ACTIVE_TOL
+    hopped = jnp.where(at_lo, hi, jnp.where(at_hi, lo, at))
+    starts = jnp.repeat(q[..., None, :], len(wide), -2)
+    starts = starts.at[..., np.arange(len(wide)), wide].set(hopped)
+    return starts, at_lo | at_hi
+
+
+@functools.partial(jax.jit, static_argnames="options")
+def _solve_from(chain, targets, q0, lam0, options, axis):
+    """Newton from every start (T, C, n) of every target (T, 3), one flat vmapped batch; the
+    lowest-eta converged minimum per target (`best_candidate`)."""
+    t, c, n = q0.shape
+    flat = jax.vmap(newton_solve, (None, 0, 0, 0, None, None))(
+        chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3),
+        options, axis)
+    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
+
+
+def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, axis,
+               chunk: int = CHUNK) -> Solution:
+    """`_solve_from` in chunks of `chunk` tasks (one compiled shape per start count; the
+    last chunk padded), NumPy results."""
+    targets, q0, lam0 = (np.asarray(a) for a in (targets, q0, lam0))
+    return chunked(lambda i: _solve_from(chain, targets[i[:, 0]], q0[i[:, 0]], lam0[i[:, 0]],
+                                         options, axis),
+                   np.arange(len(targets))[:, None], chunk)
+
+
+def improve_by_hops(chain: SpatialChain, targets, sol: Solution, options: SolverOptions,
+                    axis) -> np.ndarray:
+    """Newton from the seam hops of the converged answers in `sol` (NumPy, updated in place
+    where a hop finds a lower eta); only tasks with a wide joint at a limit are solved.
+    Returns the mask of the improved tasks."""
+    improved = np.zeros(len(targets), bool)
+    if not len(wide_joints(chain)):
+        return improved
+    starts, hop = (np.asarray(a) for a in seam_hops(chain, sol.q))
+    todo = np.flatnonzero((sol.status == Status.CONVERGED) & hop.any(1))
+    if todo.size:
+        lam0 = np.repeat(sol.lam[todo, None], starts.shape[1], 1)
+        found = solve_from(chain, targets[todo], starts[todo], lam0, options, axis)
+        better = (found.status == Status.CONVERGED) & (found.eta < sol.eta[todo] - IMPROVE_TOL)
+        for merged, new in zip(sol, found):
+            merged[todo[better]] = new[better]
+        improved[todo[better]] = True
+    return improved
+
+
+def refine(chain: SpatialChain, targets, sol: Solution, n_neighbours: int,
+           options: SolverOptions, axis, progress: bool = False) -> Solution:
+    """Training rounds (module doc): each sample whose neighbourhood changed is solved again
+    from its n_neighbours nearest samples' optima and from its own seam hops; a lower eta
+    replaces its answer. Stops when no sample improves (or after MAX_ROUNDS). NumPy copies."""
+    sol = Solution(*(np.array(x) for x in sol))
+    targets = np.asarray(targets)
+    k = min(n_neighbours, len(targets) - 1)
+    neighbours = nearest(targets, targets, k, exclude_self=True)
+    eta = np.where(sol.status == Status.CONVERGED, sol.eta, np.inf)
+    active = np.ones(len(targets), bool)
+    for round_ in range(MAX_ROUNDS):
+        todo = np.flatnonzero(active)
+        if not todo.size:
+            break
+        nb = neighbours[todo]
+        found = np.isfinite(eta[nb])[..., None]  # unsolved neighbours lend the sample's own start
+        q0 = np.where(found, sol.q[nb], sol.q[todo, None])
+        lam0 = np.where(found, sol.lam[nb], sol.lam[todo, None])
+        hops, _ = seam_hops(chain, sol.q[todo])
+        q0 = np.concatenate([q0, np.asarray(hops)], 1)
+        lam0 = np.concatenate([lam0, np.repeat(sol.lam[todo, None], hops.shape[1], 1)], 1)
+        new = solve_from(chain, targets[todo], q0, lam0, options, axis)
+        better = (new.status == Status.CONVERGED) & (new.eta < eta[todo] - IMPROVE_TOL)
+        won = todo[better]
+        for merged, x in zip(sol, new):
+            merged[won] = x[better]
+        eta[won] = new.eta[better]
+        changed = np.zeros(len(targets), bool)
+        changed[won] = True
+        active = changed | changed[neighbours].any(1)
+        if progress:
+            print(f"atlas round {round_ + 1}: {won.size} of {todo.size} samples improved",
+                  file=sys.stderr, flush=True)
+    return sol

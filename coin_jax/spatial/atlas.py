@@ -12,10 +12,12 @@ hops of its own (`seam_hops`), until no sample improves: an optimum found anywhe
 wherever it is optimal. Measured on the Franka Panda (2,048 samples, 32 seeds each): the
 first round improved 28 % of the samples, the sixth none.
 
-Seam hops: a joint whose limits span more than half a turn (the Panda's +-2.9 rad) splits one
-physical neighbourhood into two basins, at its two limits 2 pi - (hi - lo) apart. An optimum
-at one limit can be beaten from the other: the hop restarts Newton there. On the Panda
-(200 targets) hopping the answers of 8 nearest samples raised the share that reaches the
+Seam hops: a joint whose limits span more than half a turn splits one physical neighbourhood
+into basins that Newton cannot cross. Where the span is under a turn (the Panda's +-2.9 rad),
+its two limits are 2 pi - (hi - lo) apart physically; where it is more (UR and xArm joints,
++-2 pi), an angle at a limit is the same posture as the angle a turn inside. An optimum at a
+limit can be beaten from there: the hop restarts Newton a turn back, within the limits. On the
+Panda (200 targets) hopping the answers of 8 nearest samples raised the share that reaches the
 512-seed optimum from 98.5 % to 99.5 %.
 """
 
@@ -82,23 +84,23 @@ def neighbour_starts(chain: SpatialChain, samples, sample_q, sample_lam, target,
 
 
 def wide_joints(chain: SpatialChain) -> np.ndarray:
-    """Joints whose finite limits span more than half a turn and less than a whole one: the
-    two limits are physically nearer to each other than through the range (`seam_hops`)."""
+    """Joints whose finite limits span more than half a turn: a turn back from one limit is
+    physically nearer than the range's other end (`seam_hops`)."""
     lo, hi = np.asarray(chain.joint_limits).T
-    return np.flatnonzero(np.isfinite(lo) & np.isfinite(hi) & (hi - lo > np.pi)
-                          & (hi - lo < 2 * np.pi))
+    return np.flatnonzero(np.isfinite(lo) & np.isfinite(hi) & (hi - lo > np.pi))
 
 
 def seam_hops(chain: SpatialChain, q):
-    """Restarts (..., H, n) of postures q (..., n): one per wide joint (`wide_joints`), with
-    that joint moved from the limit it meets to the other one (Newton moves it inside), and
-    whether that joint meets a limit at all (..., H); where it does not, the start is q."""
+    """Restarts (..., H, n) of postures q (..., n): one per wide joint (`wide_joints`), that
+    joint turned a whole turn back from the limit it meets and clipped to the limits (the
+    other limit where they span less than a turn; Newton moves it inside), and whether that
+    joint meets a limit at all (..., H); where it does not, the start is q."""
     wide = wide_joints(chain)
     lo, hi = (np.asarray(chain.joint_limits)[wide, i] for i in (0, 1))
     q = jnp.asarray(q)
     at = q[..., wide]
     at_lo, at_hi = jnp.abs(at - lo) <= ACTIVE_TOL, jnp.abs(at - hi) <= ACTIVE_TOL
-    hopped = jnp.where(at_lo, hi, jnp.where(at_hi, lo, at))
+    hopped = jnp.clip(at + 2 * jnp.pi * (at_lo.astype(at.dtype) - at_hi), lo, hi)
     starts = jnp.repeat(q[..., None, :], len(wide), -2)
     starts = starts.at[..., np.arange(len(wide)), wide].set(hopped)
     return starts, at_lo | at_hi

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from ..core.batching import chunked
-from ..core.interior import ACTIVE_TOL, free_joints
+from ..core.interior import free_joints
 from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions, Status
 from .chain import SpatialChain
@@ -44,6 +44,10 @@ DISTINCT = 0.5    # rad: a candidate differs from every nearer one by this much 
 IMPROVE_TOL = 1e-9  # kg m: a lower eta than this counts as an improvement in training
 MAX_ROUNDS = 30   # training rounds at most (the Panda settles in 6)
 CHUNK = 64        # tasks per compiled batch of the training's and the hops' Newton solves
+# rad: a joint this close to a limit hops. The interior point stops short of a limit by
+# about tol / multiplier: the Panda's wrist roll, whose eta gradient is ~1e-3 kg m, ends
+# 1e-5 rad from it (90 % of its atlas samples at a limit within 6e-5; ACTIVE_TOL is 1e-6)
+HOP_TOL = 1e-3
 
 
 def sample_targets(chain: SpatialChain, n: int, seed: int) -> np.ndarray:
@@ -92,14 +96,14 @@ def wide_joints(chain: SpatialChain) -> np.ndarray:
 
 def seam_hops(chain: SpatialChain, q):
     """Restarts (..., H, n) of postures q (..., n): one per wide joint (`wide_joints`), that
-    joint turned a whole turn back from the limit it meets and clipped to the limits (the
-    other limit where they span less than a turn; Newton moves it inside), and whether that
-    joint meets a limit at all (..., H); where it does not, the start is q."""
+    joint turned a whole turn back from the limit it meets (within HOP_TOL) and clipped to
+    the limits (the other limit where they span less than a turn; Newton moves it inside),
+    and whether that joint meets a limit at all (..., H); where it does not, the start is q."""
     wide = wide_joints(chain)
     lo, hi = (np.asarray(chain.joint_limits)[wide, i] for i in (0, 1))
     q = jnp.asarray(q)
     at = q[..., wide]
-    at_lo, at_hi = jnp.abs(at - lo) <= ACTIVE_TOL, jnp.abs(at - hi) <= ACTIVE_TOL
+    at_lo, at_hi = jnp.abs(at - lo) <= HOP_TOL, jnp.abs(at - hi) <= HOP_TOL
     hopped = jnp.clip(at + 2 * jnp.pi * (at_lo.astype(at.dtype) - at_hi), lo, hi)
     starts = jnp.repeat(q[..., None, :], len(wide), -2)
     starts = starts.at[..., np.arange(len(wide)), wide].set(hopped)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from coin_jax import Solution, Status, reaches_reference
+from coin_jax import Solution, Status, reaches_reference, wrap_angle
 from coin_jax import spatial as sp
 from coin_jax.cli import main
 from coin_jax.core.solution import MULTISTART_OPTIONS
@@ -70,6 +70,45 @@ def test_coin_centre_accepts_rounded_urdf_axes_and_refuses_real_misses():
     assert not sp.has_coin_centre(tilted)
     assert [sp.default_kind(c) for c in (xarm, _robot("tiago"), sp.spatial11())] == \
         ["atlas", "atlas", "rays"]  # limits or no centre: atlas; the paper's setting: rays
+
+
+def test_slightly_tilted_axes_cost_iterations_not_errors():
+    """turntable4 with its yaw and pitch axes tilted by half AXIS_TOL (worse than any URDF file
+    here) and missing each other by half OFFSET_TOL: the turn about the actual axes lands
+    within a few tilts times the reach of the target (exactly on it for straight axes,
+    test_spatial_global), and Newton ends where it does for straight axes (measured: the
+    same iteration counts, postures 1e-4 rad apart)."""
+    straight = sp.spatial_presets()["turntable4"]
+    tilt = geometry.AXIS_TOL / 2
+    axes = np.asarray(straight.axes).copy()
+    axes[0] = [np.sin(tilt), np.cos(tilt), 0.0]
+    axes[1] = [0.0, np.sin(tilt), np.cos(tilt)]
+    origins = np.asarray(straight.origin_xyz).copy()
+    origins[1, 0] += geometry.OFFSET_TOL / 2
+    rng = np.random.default_rng(2)
+    q = jnp.asarray(rng.uniform(-np.pi, np.pi, (8, straight.n)))
+    u = rng.normal(size=(8, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    beta, gamma = np.arcsin(u[:, 1]), np.arctan2(u[:, 2], u[:, 0])
+    turn = jax.jit(jax.vmap(sp.rotate_posture, (None, None, 0, 0, 0)))
+    solve = jax.jit(jax.vmap(sp.newton_solve, (None, 0, 0, 0)))
+    lam0 = jax.jit(jax.vmap(sp.multiplier_estimate, (None, 0)))
+    results = []
+    for chain in (straight, dataclasses.replace(straight, axes=jnp.asarray(axes),
+                                                origin_xyz=jnp.asarray(origins))):
+        centre = sp.coin_centre(chain)
+        tips = np.asarray(jax.vmap(sp.forward_kinematics, (None, 0))(chain, q))
+        targets = centre + np.linalg.norm(tips - centre, axis=1, keepdims=True) * u
+        start = turn(chain, jnp.asarray(centre), q, beta, gamma)
+        miss = np.linalg.norm(np.asarray(jax.vmap(sp.forward_kinematics, (None, 0))(
+            chain, start)) - targets, axis=1)
+        assert np.all(miss <= 10 * geometry.AXIS_TOL * chain.reach)
+        results.append(solve(chain, jnp.asarray(targets), start, lam0(chain, start)))
+    exact, tilted = results  # the same KKT points up to the tilt, an iteration apart at most
+    np.testing.assert_array_equal(tilted.status, exact.status)
+    assert np.all(np.asarray(tilted.status) != Status.MAX_ITER)
+    assert np.max(np.abs(tilted.iterations - exact.iterations)) <= 1
+    assert np.max(np.abs(np.asarray(wrap_angle(tilted.q - exact.q)))) <= 10 * geometry.AXIS_TOL
 
 
 def test_neighbour_starts_pick_distinct_postures_nearest_first():

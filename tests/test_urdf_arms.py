@@ -17,6 +17,7 @@ import pytest
 from coin_jax import Solution, Status, reaches_reference, wrap_angle
 from coin_jax import spatial as sp
 from coin_jax.cli import main
+from coin_jax.core.interior import into_box
 from coin_jax.core.solution import MULTISTART_OPTIONS
 from coin_jax.spatial import atlas, geometry, urdf
 from coin_jax.spatial.training import ATLAS_NEIGHBOURS
@@ -140,6 +141,16 @@ def test_seam_hops_turn_a_joint_at_a_limit_back_within_the_limits():
     starts, hop = (np.asarray(a) for a in atlas.seam_hops(ur5, q))
     assert hop[0] and not hop[1:].any()
     np.testing.assert_allclose(starts[0], np.zeros(ur5.n), atol=1e-15)
+
+
+def test_starts_inside_limits_wider_than_a_turn_stay_put():
+    """UR and xArm joints span +-2 pi: a start inside them (a trained optimum, a seam hop) is
+    its own nearest representative; it was moved a turn down, next to the lower limit."""
+    lo, hi = np.full(4, -2 * np.pi), np.full(4, 2 * np.pi)
+    theta = np.array([0.0, 1.0, 6.0, -6.0])
+    np.testing.assert_array_equal(into_box(jnp.asarray(theta), lo, hi, 0.01), theta)
+    np.testing.assert_allclose(into_box(jnp.asarray([7.0]), lo[:1], hi[:1], 0.01),
+                               [7.0 - 2 * np.pi * 2], atol=1e-12)  # outside: into [lo, lo + 2 pi)
 
 
 @pytest.fixture(scope="module")

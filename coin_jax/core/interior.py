@@ -53,8 +53,9 @@ def into_box(theta, lo, hi, margin):
     above = jnp.where((above > hi) & (above - hi > safe_lo - (above - TWO_PI)),
                       above - TWO_PI, above)
     below = safe_hi - jnp.mod(safe_hi - theta, TWO_PI)  # representative in (hi - 2 pi, hi]
-    theta = jnp.where(fin_lo, above, jnp.where(fin_hi, below,
-                                               (theta + jnp.pi) % TWO_PI - jnp.pi))
+    inside = (fin_lo | fin_hi) & (theta >= lo) & (theta <= hi)  # its own nearest (range >= 2 pi)
+    theta = jnp.where(inside, theta, jnp.where(fin_lo, above, jnp.where(
+        fin_hi, below, (theta + jnp.pi) % TWO_PI - jnp.pi)))
     inset = jnp.minimum(margin, (hi - lo) / 4)
     return jnp.clip(theta, lo + inset, hi - inset)
 

@@ -1,12 +1,13 @@
-"""Spatial Newton step cost: the dense step of the base commit against
-the structured null-space step of coin_jax/spatial/newton.py, per lane-iteration and end to
-end through `spatial.coin_solve`.
+"""Spatial Newton cost: the dense step of the base commit against the structured null-space
+step of coin_jax/spatial/newton.py per lane-iteration, the compacted batch
+(`newton_solve_batch`) against one vmap over all lanes, and `spatial.coin_solve` end to end.
 
 Lanes: the COIN candidates of random targets (directions uniform on the sphere around the COIN
 centre, radii uniform in volume over 32 %..93 % of the reach from the pitch joint, as
 bench/spatial_global.py), `warm_starts` of a small table (`spatial.train(chain, n_samples=16,
-n_seeds=32)`, default 22 rays: enough for timing, not the production table), 6 candidates
-per target as `spatial.coin_solve`'s default. One `jax.vmap(newton_solve)` over all lanes
+n_seeds=32)`, default 22 rays: enough for timing, not the production table), all starts of
+`spatial.coin_solve`'s default (3 rays turned two ways, 2 nearest samples). One
+`jax.vmap(newton_solve)` over all lanes
 runs every lane until the slowest stops (docs/design.md, measured facts), so
 
     per lane-iteration = wall time / (lanes x loop trips),  trips = max iterations,
@@ -126,6 +127,20 @@ def lane_figures(table, targets, options, repeats, old):
             f"{out[name]['iterations_mean']:.2f} max {out[name]['iterations_max']}, useful "
             f"{out[name]['useful_share']:.1%}, compile {out[name]['compile_s']:.1f} s, load "
             f"{out[name]['load']:.2f}")
+    from coin_jax.spatial.newton import newton_solve_batch
+    f = jax.jit(lambda a, b, d: newton_solve_batch(chain, a, b, d, options))
+    sol, first, med, best = timed(f, lanes, repeats)
+    useful = int(np.asarray(sol.iterations).sum())
+    out["compacted"] = {"compile_s": first - med, "run_s": med, "run_min_s": best,
+                        "us_per_useful_lane_iteration": med / useful * 1e6,
+                        "vs_new_vmap": med / out["new"]["run_s"],
+                        "same_status_as_vmap": float(np.mean(
+                            np.asarray(sol.status) == np.asarray(sols["new"].status))),
+                        "load": os.getloadavg()[0]}
+    log(f"  compacted (newton_solve_batch): {med * 1e3:.0f} ms = "
+        f"{out['compacted']['vs_new_vmap']:.2f} x the new vmap, "
+        f"{out['compacted']['us_per_useful_lane_iteration']:.2f} us per useful lane-iteration, "
+        f"same status {out['compacted']['same_status_as_vmap']:.1%}")
     a, b = sols["old"], sols["new"]
     sa, sb = np.asarray(a.status), np.asarray(b.status)
     both = (sa == 0) & (sb == 0)
@@ -139,40 +154,35 @@ def lane_figures(table, targets, options, repeats, old):
     return out
 
 
-def e2e_figures(table, counts, options, repeats, old):
-    """spatial.coin_solve per task, new and (monkeypatched) old, at each batch size and for
-    one task."""
+def e2e_figures(table, counts, options, repeats):
+    """`spatial.coin_solve` per task at each batch size and for one task, and the share of its
+    warm starts (`warm_starts` of every target, timed alone); the rest is Newton (compacted,
+    `newton.solve_candidates`) and the selection."""
     import jax
-    from coin_jax.spatial import coin as spatial_coin
-    out = {}
-    new_newton = spatial_coin.newton_solve
-    for name, newton in (("new", new_newton), ("old", old.newton_solve)):
-        spatial_coin.newton_solve = newton
-        jax.clear_caches()
-        rows = {}
-        try:
-            for count in list(counts) + [1]:
-                targets = random_targets(table, count, seed=1)
-                sol, first, med, best = timed(
-                    lambda t: spatial_coin.coin_solve(table, t, options=options), (targets,),
-                    repeats if count > 1 else 5 * repeats)
-                it = np.asarray(sol.iterations)
-                rows[str(count)] = {"us_per_task": med / count * 1e6,
-                                    "us_per_task_min": best / count * 1e6,
-                                    "compile_s": first - med,
-                                    "converged": float(np.mean(np.asarray(sol.status) == 0)),
-                                    "iterations_mean": float(it.mean()),
-                                    "iterations_max": int(it.max()),
-                                    "load": os.getloadavg()[0]}
-                log(f"  e2e {name} {count:>6} targets: {rows[str(count)]['us_per_task']:.1f} "
-                    f"us/task (min {rows[str(count)]['us_per_task_min']:.1f}), winner "
-                    f"iterations mean {it.mean():.2f} max {it.max()}, converged "
-                    f"{rows[str(count)]['converged']:.1%}, load {rows[str(count)]['load']:.2f}")
-        finally:
-            spatial_coin.newton_solve = new_newton
-            jax.clear_caches()
-        out[name] = rows
-    return out
+    import jax.numpy as jnp
+    from coin_jax import spatial
+    axis = spatial.lateral_axis()
+    starts = jax.jit(jax.vmap(spatial.warm_starts, (None, None, None, 0, None)))
+    rows = {}
+    for count in list(counts) + [1]:
+        targets = random_targets(table, count, seed=1)
+        reps = repeats if count > 1 else 5 * repeats
+        sol, first, med, best = timed(
+            lambda t: spatial.coin_solve(table, t, options=options), (targets,), reps)
+        _, _, warm, _ = timed(starts, (table.arm, table.device, jnp.asarray(table.centre),
+                                       jnp.asarray(targets), axis), reps)
+        it = np.asarray(sol.iterations)
+        row = rows[str(count)] = {
+            "us_per_task": med / count * 1e6, "us_per_task_min": best / count * 1e6,
+            "warm_start_share": warm / med, "compile_s": first - med,
+            "converged": float(np.mean(np.asarray(sol.status) == 0)),
+            "iterations_mean": float(it.mean()), "iterations_max": int(it.max()),
+            "load": os.getloadavg()[0]}
+        log(f"  e2e {count:>6} targets: {row['us_per_task']:.1f} us/task (min "
+            f"{row['us_per_task_min']:.1f}), warm starts {row['warm_start_share']:.0%}, winner "
+            f"iterations mean {it.mean():.2f} max {it.max()}, converged {row['converged']:.1%}, "
+            f"load {row['load']:.2f}")
+    return rows
 
 
 def run_float(args, table_paths):
@@ -190,7 +200,7 @@ def run_float(args, table_paths):
         targets = random_targets(table, args.targets)
         result[name] = {"lanes": lane_figures(table, targets, options, args.repeats, old)}
         if args.e2e:
-            result[name]["e2e"] = e2e_figures(table, args.e2e, options, args.repeats, old)
+            result[name]["e2e"] = e2e_figures(table, args.e2e, options, args.repeats)
     return result
 
 

@@ -22,7 +22,8 @@ class Kernel(NamedTuple):
     """One task's Newton loop as pure functions (the problem and options closed over).
 
     The loop state is a NamedTuple with a boolean field `active` (False: the task is not
-    solved at all, e.g. a non-finite or unreachable target, or a padding lane).
+    solved at all, e.g. a non-finite or unreachable target, or a padding lane) and an integer
+    field `it` (iterations taken).
     """
 
     init: Callable      # (target, q0, lam0) -> state
@@ -37,21 +38,25 @@ class Kernel(NamedTuple):
         return self.finish(target, q0, lam0, state)
 
 
-def _iterate_blocks(kernel: Kernel, targets, state, cap: int, block: int):
+def _iterate_blocks(kernel: Kernel, targets, state, cap, block: int):
     """`kernel.iterate` vmapped over blocks of `block` lanes, one block after another: a
     block's intermediates stay in cache (3-5x faster per lane-iteration than one batch-wide
-    vmap on a 2-core CPU) and each block stops at its own slowest lane, not the batch's."""
+    vmap on a 2-core CPU) and each block stops at its own slowest lane, not the batch's.
+    `cap`: one iteration cap for all lanes, or one per lane."""
     split = lambda x: x.reshape(-1, block, *x.shape[1:])  # noqa: E731
-    out = jax.lax.map(lambda a: jax.vmap(kernel.iterate, (0, 0, None))(a[0], a[1], cap),
-                      (split(targets), jax.tree_util.tree_map(split, state)))
+    caps = split(jnp.broadcast_to(jnp.asarray(cap), targets.shape[:1]))
+    out = jax.lax.map(lambda a: jax.vmap(kernel.iterate)(*a),
+                      (split(targets), jax.tree_util.tree_map(split, state), caps))
     return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
 
 
 def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
-                tail_fraction: float = 0.25, block: int = 1024):
+                tail_fraction: float = 0.25, block: int = 1024, tail_step: int | None = None):
     """`vmap(kernel.solve)` over tasks (B, d), starts (B, n) and (B, m), with the same per-task
     results, but without running every task to the slowest one (module doc). Jittable; a
-    batch of at most one block is plain `vmap(kernel.solve)`."""
+    batch of at most one block is plain `vmap(kernel.solve)`. `tail_step`: the unfinished
+    lanes run at most that many iterations per compacted chunk (then the still unfinished
+    ones are gathered again), else up to `kernel.max_iter`."""
     batch = targets.shape[0]
     if batch <= block:  # one block: the compaction machinery would cost more than it saves
         return jax.vmap(kernel.solve)(targets, q0, lam0)
@@ -72,8 +77,9 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
         idx = jnp.nonzero(unfinished(st), size=chunk, fill_value=size)[0]
         sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), st)
         sub = sub._replace(active=sub.active & (idx < size))  # padding lanes stay idle
-        sub = _iterate_blocks(kernel, targets[jnp.minimum(idx, size - 1)], sub,
-                              kernel.max_iter, block)
+        cap = kernel.max_iter if tail_step is None else \
+            jnp.minimum(sub.it + tail_step, kernel.max_iter)
+        sub = _iterate_blocks(kernel, targets[jnp.minimum(idx, size - 1)], sub, cap, block)
         return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), st, sub)
 
     state = jax.lax.while_loop(lambda st: jnp.any(unfinished(st)), finish_chunk, state)

@@ -33,10 +33,9 @@ import numpy as np
 from ..core.angles import wrap_angle
 from ..core.batching import chunked
 from ..core.interior import free_joints
-from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions, Status
 from .chain import SpatialChain
-from .newton import newton_solve, random_postures
+from .newton import random_postures, solve_candidates
 from .problem import forward_kinematics
 
 POOL = 32         # nearest samples a query's candidates are chosen from
@@ -112,13 +111,8 @@ def seam_hops(chain: SpatialChain, q):
 
 @functools.partial(jax.jit, static_argnames="options")
 def _solve_from(chain, targets, q0, lam0, options, axis):
-    """Newton from every start (T, C, n) of every target (T, 3), one flat vmapped batch; the
-    lowest-eta converged minimum per target (`best_candidate`)."""
-    t, c, n = q0.shape
-    flat = jax.vmap(newton_solve, (None, 0, 0, 0, None, None))(
-        chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3),
-        options, axis)
-    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
+    """`newton.solve_candidates`, jitted."""
+    return solve_candidates(chain, targets, q0, lam0, options, axis)
 
 
 def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, axis,

@@ -38,19 +38,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.batching import chunked
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import evaluate_fit
-from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions
 from .atlas import improve_by_hops, neighbour_starts
 from .chain import SpatialChain
 from .geometry import pitch_circle, rotate_posture, turnable
-from .newton import check_targets, multistart_solve, newton_solve
+from .newton import check_targets, multistart_solve, solve_candidates
 from .problem import TippingAxis, lateral_axis, multiplier_estimate
 from .training import SpatialTable, WarmStartData
 
 METHODS = ("coin", "paper")
 DEFAULT_CANDIDATES = 3   # nearest rays tried per target, each turned directly and over the top
+# targets per jitted call: large batches share one compiled shape, and one call of 10,000
+# spatial11 targets (80,000 lanes) stalled inside XLA's CPU runtime (jax 0.10.2, 0 % CPU)
+CHUNK = 2048
 # nearest samples tried per target: a ray table's rotated rays do most of the work; an
 # atlas has only its samples (Panda, a 2,000-sample atlas, 200 targets: the 4 nearest reached
 # the 512-seed optimum on 92 %, 8: 97.5 %, 16: 97.5 %, 8 with distinct postures: 98.5 %)
@@ -102,22 +105,20 @@ def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=N
 def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
                n_neighbours: int | None = None):
-    """Every candidate of every target (T, 3) as one flat vmapped Newton batch, then the
-    lowest-eta converged strict minimum per target (`best_candidate`)."""
+    """Every warm start of every target (T, 3) as one compacted Newton batch, then the
+    lowest-eta converged strict minimum per target (`newton.solve_candidates`)."""
     q0, lam0 = jax.vmap(warm_starts, (None, None, None, 0, None, None, None, None))(
         chain, data, centre, targets, axis, n_candidates, over_the_top, n_neighbours)
-    t, c, n = q0.shape
-    flat = jax.vmap(newton_solve, (None, 0, 0, 0, None, None))(
-        chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3),
-        options, axis)
-    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
+    return solve_candidates(chain, targets, q0, lam0, options, axis)
 
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
                options: SolverOptions = SolverOptions(), n_candidates: int = DEFAULT_CANDIDATES,
                axis: TippingAxis | None = None, over_the_top: bool = True,
                n_neighbours: int | None = None) -> Solution:
-    """COIN for targets (T, 3) in the base frame, one jitted call.
+    """COIN for targets (T, 3) in the base frame: one jitted call per CHUNK targets (NumPy
+    results; `core.batching.chunked` pads the last chunk, so large batches share one
+    compiled shape).
 
     coin (default): every warm start of `warm_starts` (the n_candidates nearest rays turned
         directly and over the top, and the n_neighbours nearest samples), all in one batch;
@@ -132,9 +133,11 @@ def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
         raise ValueError(f"n_neighbours: expected >= 0, got {n_neighbours}")
     axis = lateral_axis() if axis is None else axis
     paper = method == "paper"
-    return coin_batch(table.arm, table.paper_fit() if paper else table.device,
-                      jnp.asarray(table.centre), check_targets(targets), options, axis,
-                      1 if paper else n_candidates, paper or over_the_top, n_neighbours)
+    data, centre = table.paper_fit() if paper else table.device, jnp.asarray(table.centre)
+    return chunked(
+        lambda t: coin_batch(table.arm, data, centre, jnp.asarray(t), options, axis,
+                             1 if paper else n_candidates, paper or over_the_top, n_neighbours),
+        check_targets(targets), CHUNK)
 
 
 def solve_with_fallback(table: SpatialTable, targets, *, method: str = "coin",

@@ -49,7 +49,7 @@ the Panda's last links) is not flat: its small curvature decides as for any join
 directions that are not single joints (two coincident roll axes turning against each other)
 are not detected and still end as NOT_MINIMUM.
 
-Status as `coin_jax.newton.Status`. CONVERGED: stationarity, h and complementarity
+Status as `core.solution.Status`. CONVERGED: stationarity, h and complementarity
 (max z_j c_j / moment_scale) below tol, and the reduced Hessian of the barrier-free problem on
 the null space of J, of the active limits' rows and of the flat joints' rows positive definite
 (planar/limits.py's second-order test, by a Cholesky of that reduced Hessian less STRICT_MIN
@@ -67,12 +67,12 @@ import jax
 import jax.numpy as jnp
 
 from ..core.angles import wrap_angle
-from ..core.batching import chunked
+from ..core.batching import Kernel, chunked, solve_batch
 from ..core.interior import (ACTIVE_TOL, active_in_limits, boundary_tau, clip_multipliers,
                              fraction_to_boundary, free_joints, into_box, next_barrier,
                              uniform_in_limits)
-from ..core.selection import best_of
-from ..core.solution import MULTISTART_OPTIONS, Solution, SolverOptions, Status
+from ..core.selection import best_candidate, best_of
+from ..core.solution import (MULTISTART_OPTIONS, Solution, SolverOptions, all_finite, classify)
 from .chain import SpatialChain
 from .problem import (TippingAxis, lagrangian_derivatives, lateral_axis, moment_scale,
                       multiplier_estimate, target_reachable, tilting_moment)
@@ -87,6 +87,11 @@ SOLVE_TOL = 1e-8      # relative KKT residual of a step above which the solve co
 SOLVE_EPS = 100.0     # ... and at least SOLVE_EPS float eps (float32: 1.2e-5)
 MARGIN = SolverOptions.margin  # starts move at least min(MARGIN, (hi - lo) / 4) inside, rad
 MU0 = SolverOptions.mu0        # initial barrier parameter, relative to moment_scale
+# spatial11, 16,000 COIN lanes (median 8, max 30 iterations): 6/64/3 took 0.42x the time of one
+# vmap over all lanes, 10/256/to the cap 0.73x (bench/spatial_newton.py, docs/benchmarks.md)
+FIRST_PASS = 6   # iterations every lane gets before the unfinished ones are compacted
+BLOCK = 64       # lanes per vmapped block of `newton_solve_batch`
+TAIL_STEP = 3    # ... and iterations per compacted round of the unfinished lanes
 _LAGUERRE_ITERATIONS = 64     # cap of the smallest-eigenvalue iteration: 3-7 on random reduced
                               # Hessians, about 15 where a barrier term makes the spread 1e6
 
@@ -451,25 +456,14 @@ def _second_order(hess, jac, fixed, scale, floor):
     return _cholesky(m_full[3:, 3:] - floor * jnp.eye(m, dtype=hess.dtype))[1]
 
 
-def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions = SolverOptions(),
-                 axis: TippingAxis | None = None) -> Solution:
-    """One task (target (3,), start q0 (n,), lam0 (3,)) in one lax.while_loop; vmappable.
+def _running(st: _State, options: SolverOptions, cap) -> jax.Array:
+    return st.active & (st.res > options.tol) & (st.it < cap) & ~st.singular \
+        & jnp.isfinite(st.res)
 
-    Within `chain.joint_limits` (module docstring; `without_limits` drops them): q0 is first
-    moved strictly inside. Status semantics as `core.solution.Status`, CONVERGED also where flat
-    joints make the minimum non-strict (module docstring); q is returned with its unlimited
-    joints wrapped to [-pi, pi) and its limited ones within [lo, hi]."""
-    axis = lateral_axis() if axis is None else axis
-    finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)) & jnp.all(jnp.isfinite(lam0))
-    bounds = _bounds(chain)
-    st = _init(chain, target, q0, lam0, axis, bounds, finite)
 
-    def running(s):
-        return s.active & (s.res > options.tol) & (s.it < options.max_iter) & ~s.singular \
-            & jnp.isfinite(s.res)
-
-    st = jax.lax.while_loop(running, lambda s: _step(chain, target, axis, options, bounds, s), st)
-    converged = st.res <= options.tol
+def _finish(chain, target, q0, lam0, st: _State, options, axis, bounds) -> Solution:
+    """Status (as `core.solution.Status`) and the returned posture of a finished loop."""
+    finite = all_finite(target, q0, lam0)
     scale, _ = moment_scale(chain)
     b, mask = bounds
     mask = _task_mask(mask, st.flat)
@@ -477,14 +471,63 @@ def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions =
     flat = st.flat & _flat(chain, st.grad, st.hess, st.jac)
     fixed = limit_active[:chain.n] | limit_active[chain.n:] | flat
     strict = _second_order(st.hess, st.jac, fixed, scale, STRICT_MIN * scale)
-    status = jnp.select(
-        [~finite, ~target_reachable(chain, target),
-         ~jnp.isfinite(st.res) | ~jnp.all(jnp.isfinite(st.q)), st.singular,
-         converged & ~strict, converged],
-        [Status.NONFINITE, Status.UNREACHABLE, Status.NONFINITE, Status.SINGULAR,
-         Status.NOT_MINIMUM, Status.CONVERGED], Status.MAX_ITER)
+    status = classify(finite, target_reachable(chain, target),
+                      jnp.isfinite(st.res) & jnp.all(jnp.isfinite(st.q)), st.singular,
+                      st.res <= options.tol, strict)
     q = jnp.where(free_joints(chain.joint_limits), wrap_angle(st.q), st.q)
     return Solution(q, st.lam, tilting_moment(chain, st.q, axis), status, st.it, st.res)
+
+
+def kernel(chain: SpatialChain, options: SolverOptions = SolverOptions(),
+           axis: TippingAxis | None = None) -> Kernel:
+    """One task's loop for `core.batching` (chain, options and axis bound)."""
+    axis = lateral_axis() if axis is None else axis
+    bounds = _bounds(chain)
+
+    def iterate(target, st, cap):
+        return jax.lax.while_loop(lambda s: _running(s, options, cap),
+                                  lambda s: _step(chain, target, axis, options, bounds, s), st)
+
+    return Kernel(
+        lambda t, q0, lam0: _init(chain, t, q0, lam0, axis, bounds, all_finite(t, q0, lam0)),
+        lambda st, cap: _running(st, options, cap),
+        iterate,
+        lambda t, q0, lam0, st: _finish(chain, t, q0, lam0, st, options, axis, bounds),
+        options.max_iter)
+
+
+def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions = SolverOptions(),
+                 axis: TippingAxis | None = None) -> Solution:
+    """One task (target (3,), start q0 (n,), lam0 (3,)) in one lax.while_loop; vmappable;
+    for large batches `newton_solve_batch` avoids waiting on the slowest lane.
+
+    Within `chain.joint_limits` (module docstring; `without_limits` drops them): q0 is first
+    moved strictly inside. Status semantics as `core.solution.Status`, CONVERGED also where flat
+    joints make the minimum non-strict (module docstring); q is returned with its unlimited
+    joints wrapped to [-pi, pi) and its limited ones within [lo, hi]."""
+    return kernel(chain, options, axis).solve(target, q0, lam0)
+
+
+def newton_solve_batch(chain: SpatialChain, targets, q0, lam0,
+                       options: SolverOptions = SolverOptions(), axis: TippingAxis | None = None,
+                       first_pass: int = FIRST_PASS, block: int = BLOCK,
+                       tail_step: int | None = TAIL_STEP) -> Solution:
+    """`vmap(newton_solve)` over tasks (B, 3), starts (B, n) and (B, 3), with the same
+    per-task results, but without running every lane to the slowest one
+    (`core.batching.solve_batch`: a capped first pass, then only the unfinished lanes)."""
+    return solve_batch(kernel(chain, options, axis), targets, q0, lam0, first_pass,
+                       block=block, tail_step=tail_step)
+
+
+def solve_candidates(chain: SpatialChain, targets, q0, lam0, options: SolverOptions,
+                     axis: TippingAxis | None = None) -> Solution:
+    """Newton from every start (T, C, n), (T, C, 3) of every target (T, 3) as one flat batch
+    (`newton_solve_batch`); per target the lowest-eta converged strict minimum
+    (`best_candidate`)."""
+    t, c, n = q0.shape
+    flat = newton_solve_batch(chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
+                              lam0.reshape(t * c, 3), options, axis)
+    return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
 
 
 # --------------------------------------------------------------------- multistart (II.E)

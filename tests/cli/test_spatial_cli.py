@@ -171,7 +171,8 @@ def test_urdf_train_solve_matches_the_preset(work, urdf_file, tasks, solved, cap
     assert code == 2 and "differs" in err and not (work / "no.csv").exists()
 
 
-@pytest.mark.parametrize("gif", [pytest.param(True, marks=pytest.mark.slow), False])
+@pytest.mark.slow
+@pytest.mark.parametrize("gif", [True, False])
 def test_track_with_table_writes_csv_and_animation(work, table, monkeypatch, capsys, gif):
     from matplotlib import animation
     if not gif:  # the PNG strip when no GIF writer is available

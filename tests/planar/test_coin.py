@@ -30,7 +30,7 @@ def test_case_study_circle_reaches_the_multistart_optimum(planar4_table):
     assert np.median(sol.iterations) <= 6
 
 
-@pytest.mark.parametrize("name", ["planar3", "planar4"])
+@pytest.mark.parametrize("name", [pytest.param("planar3", marks=pytest.mark.slow), "planar4"])
 def test_front_domain_never_worse_than_multistart(name, planar4_table):
     arm = preset(name)
     table = planar4_table if name == "planar4" else train(arm, n_samples=80, n_seeds=256)

@@ -170,6 +170,7 @@ def test_projection_moves_starts_inside():
     np.testing.assert_allclose(project_into_limits(arm, inside), inside, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_coin_within_limits_reaches_the_limited_multistart():
     arm = with_limits(preset("planar4"), np.tile([-2.2, 2.2], (4, 1)))
     table = train(arm, n_samples=24, n_seeds=64, n_rays=3)

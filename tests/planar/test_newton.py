@@ -5,6 +5,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from coin_jax import (PlanarArm, SolverOptions, Status, constraint, feasible_seeds, kkt_residual,
@@ -33,6 +34,7 @@ def test_quadratic_convergence_near_a_solution():
     assert residuals[-1] < 1e-13
 
 
+@pytest.mark.slow
 def test_vmap_and_jit_equal_unbatched():
     arm = preset("planar4")
     key = jax.random.PRNGKey(0)

@@ -56,9 +56,11 @@ def test_inner_boundary_of_an_arm_with_a_hole():
 
 
 @pytest.mark.parametrize("lengths, masses, coms", [
-    (np.full(30, 0.05), np.linspace(0.1, 1.0, 30), None),              # 30 links
+    pytest.param(np.full(30, 0.05), np.linspace(0.1, 1.0, 30), None,  # 30 links
+                 marks=pytest.mark.slow),
     ([0.5, 0.4, 0.3], [1e3, 1e-6, 1.0], None),                         # mass ratio 1e9
-    ([0.5, 0.4, 0.3, 0.2], [2.0, 0.0, 0.0, 1.0], None),                # zero-mass links
+    pytest.param([0.5, 0.4, 0.3, 0.2], [2.0, 0.0, 0.0, 1.0], None,     # zero-mass links
+                 marks=pytest.mark.slow),
     ([0.5, 0.4, 0.3], [2.0, 1.0, 1.0], [0.0, 0.4, 0.0]),               # COM at joints
     ([0.8, 0.01, 0.7, 0.02], [2.0, 0.1, 1.0, 0.1], None),              # very short links
 ])

@@ -110,6 +110,7 @@ def test_external_loads_by_hand(arm11):
                                sp.tilting_moment(arm11, q) + payload * x_tip - k, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11):
     # with external loads too: the weights-only case is the special case of zero loads
     arm11 = dataclasses.replace(arm11, tip_force=jnp.array([0.3, -1.5, 0.8]),

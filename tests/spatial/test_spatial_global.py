@@ -96,6 +96,7 @@ def test_both_turns_put_any_posture_on_the_target_direction(chain, table):
         assert np.max(np.abs(np.asarray(turned[0] - turned[1]))) > 0.1
 
 
+@pytest.mark.slow
 def test_targets_that_defeat_the_one_ray_warm_start_are_solved_by_the_default(table, one_ray,
                                                                                workspace):
     targets, ref, found = workspace

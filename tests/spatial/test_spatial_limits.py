@@ -100,6 +100,7 @@ PINNED = [([12, 8, 14, 14],
            [-0.015122509236746962, 5.327406828430837, 5.2436430801841185, -1.0811212009593012])]
 
 
+@pytest.mark.slow
 def test_unbounded_chains_unchanged():
     rng = np.random.default_rng(7)
     limited = random_chain(np.random.default_rng(3))
@@ -114,6 +115,7 @@ def test_unbounded_chains_unchanged():
                                   np.tile([-np.inf, np.inf], (limited.n, 1)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chain_seed", [0, 1])
 def test_matches_slsqp_on_random_chains(chain_seed):
     rng = np.random.default_rng(chain_seed)

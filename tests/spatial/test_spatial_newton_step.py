@@ -231,7 +231,8 @@ def as_np(sol):
     return Solution(*(np.asarray(x) for x in sol))
 
 
-@pytest.fixture(scope="module", params=[4, 7, 11])
+@pytest.fixture(scope="module", params=[4, pytest.param(7, marks=pytest.mark.slow),
+                                        pytest.param(11, marks=pytest.mark.slow)])
 def solved(request):
     n = request.param
     batch, per, targets, q0, lam0 = problems(n, seed=n)

@@ -152,6 +152,7 @@ def turntable_atlas():
     return sp.train(sp.spatial_presets()["turntable4"], kind="atlas", n_samples=48, n_seeds=16)
 
 
+@pytest.mark.slow
 def test_atlas_trains_solves_and_saves(turntable_atlas, tmp_path):
     table = turntable_atlas
     chain = table.arm
@@ -176,6 +177,7 @@ def test_atlas_trains_solves_and_saves(turntable_atlas, tmp_path):
         sp.SpatialTable.load(path)
 
 
+@pytest.mark.slow
 def test_neighbour_rounds_recover_a_sample_the_multistart_missed(turntable_atlas):
     """A sample marked unsolved (its posture scrambled) gets its optimum from its neighbours."""
     table = turntable_atlas

@@ -3,7 +3,8 @@
 Globally optimal, tip-over-aware postures for redundant planar and spatial arms (URDF robots
 included), solved in batches. Layout: `core` (status codes, options, fits, interior point,
 batching, table files), `planar` and `spatial` (one vocabulary: `train`, `coin_solve`,
-`solve_with_fallback`, `multistart_solve`), `adaptive` (Section III), `cli`; `plotting` is
+`solve_with_fallback`, `multistart_solve`), `adaptive` (Section III, one tipping axis),
+`mobile` (Section III over a support polygon, in 3-D), `cli`; `plotting` is
 imported only by the command line and the notebooks. The solvers at this top level take a
 planar or a spatial arm alike (`api`); the planar model functions are here too, the spatial
 ones in `coin_jax.spatial`.
@@ -12,7 +13,7 @@ The library never changes JAX's global configuration; enable float64 yourself wi
 `jax.config.update("jax_enable_x64", True)` (the CLI does).
 """
 
-from . import adaptive, planar, spatial
+from . import adaptive, mobile, planar, spatial
 from .adaptive import (Case, Scenario, Summary, Trajectory, balancing_displacement, case_study,
                        condition_holds, grid_scenarios, inertial_moment, initial_posture,
                        make_scenario, min_norm_lever_arm, random_scenarios, simulate,
@@ -58,7 +59,7 @@ __all__ = [
     "initial_posture", "jacobian", "joint_positions", "kkt_matrix", "kkt_residual",
     "lagrangian", "lagrangian_derivatives", "lagrangian_hessian", "load_arm", "load_table",
     "load_urdf", "make_scenario", "min_norm_lever_arm", "moment_coefficients",
-    "multiplier_estimate", "multistart_solve", "multistart_solve_sharded", "newton_solve",
+    "mobile", "multiplier_estimate", "multistart_solve", "multistart_solve_sharded", "newton_solve",
     "newton_solve_batch", "null_space_basis", "options_for_dtype", "paper_warm_start",
     "planar", "preset", "preset_names", "random_scenarios", "reaches_reference",
     "reduced_hessian", "reduced_hessian_is_pd", "relative_to_absolute", "resolve_devices",

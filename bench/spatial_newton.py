@@ -161,6 +161,7 @@ def e2e_figures(table, counts, options, repeats):
     import jax
     import jax.numpy as jnp
     from coin_jax import spatial
+    from coin_jax.spatial.coin import CHUNK
     axis = spatial.lateral_axis()
     starts = jax.jit(jax.vmap(spatial.warm_starts, (None, None, None, 0, None)))
     rows = {}
@@ -169,8 +170,10 @@ def e2e_figures(table, counts, options, repeats):
         reps = repeats if count > 1 else 5 * repeats
         sol, first, med, best = timed(
             lambda t: spatial.coin_solve(table, t, options=options), (targets,), reps)
+        few = targets[:CHUNK]  # one call of coin_solve's size (docs/design.md, pitfalls)
         _, _, warm, _ = timed(starts, (table.arm, table.device, jnp.asarray(table.centre),
-                                       jnp.asarray(targets), axis), reps)
+                                       jnp.asarray(few), axis), reps)
+        warm *= count / len(few)
         it = np.asarray(sol.iterations)
         row = rows[str(count)] = {
             "us_per_task": med / count * 1e6, "us_per_task_min": best / count * 1e6,

@@ -51,8 +51,8 @@ from .training import SpatialTable, WarmStartData
 
 METHODS = ("coin", "paper")
 DEFAULT_CANDIDATES = 3   # nearest rays tried per target, each turned directly and over the top
-# targets per jitted call: large batches share one compiled shape, and one call of 10,000
-# spatial11 targets (80,000 lanes) stalled inside XLA's CPU runtime (jax 0.10.2, 0 % CPU)
+# targets per jitted call: large batches share one compiled shape, and the warm starts of
+# 10,000 spatial11 targets in one call stalled inside XLA's CPU runtime (jax 0.10.2, 0 % CPU)
 CHUNK = 2048
 # nearest samples tried per target: a ray table's rotated rays do most of the work; an
 # atlas has only its samples (Panda, a 2,000-sample atlas, 200 targets: the 4 nearest reached

@@ -31,7 +31,7 @@ limits keep their start. Unset bounds are masked: their slack is 1 and their z, 
 and step bound are exactly 0 (or 1), so on a chain without a finite limit every iterate is the
 unlimited Newton iterate, bit for bit.
 
-Flat joints ("Real robots from URDF", item 1). A wrist that rolls about an axis through the
+Flat joints (docs/urdf.md). A wrist that rolls about an axis through the
 tip and through its link's COM moves neither the tip nor eta: L does not depend on that joint
 at all, the reduced Hessian has an exact zero eigenvalue at every KKT point, and every
 posture of the joint is equally optimal. Such a joint is detected at the start: its Jacobian

@@ -287,7 +287,7 @@ def test_min_eig_matches_eigvalsh(m):
 # --------------------------------------------------------------------------- flat joints
 def roll_chain(limits=None):
     """turntable + 3 pitch joints, then a wrist roll about the last link (x), whose COM and
-    the tip lie on the roll axis: a flat joint (issue "Real robots from URDF", item 1)."""
+    the tip lie on the roll axis: a flat joint."""
     l, m = [0.5, 0.4, 0.3, 0.2], [4.0, 3.0, 2.0, 1.0]
     origins = [[0, 0, 0], [0, 0.3, 0], [l[0], 0, 0], [l[1], 0, 0], [l[2], 0, 0]]
     axes = [[0, 1, 0], [0, 0, 1], [0, 0, 1], [0, 0, 1], [1, 0, 0]]

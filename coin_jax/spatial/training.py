@@ -40,7 +40,7 @@ SAME_ETA_TOL = 1e-6  # kg m: a continued sample this close to the multistart eta
 KINDS = ("rays", "atlas")
 # (n_samples, n_seeds) of `train`: samples per ray, or atlas samples in all. The atlas's
 # neighbour rounds make up for its few seeds (module doc of `atlas`); 2048 samples train the
-# 7-joint Panda and TIAGo arms in 130-150 s on 2 shared cores (bench/urdf_arms.py)
+# 7-joint Panda in about a minute on 2 shared cores (bench/urdf_arms.py, docs/urdf.md)
 DEFAULTS = {"rays": (40, 128), "atlas": (2048, 32)}
 ATLAS_NEIGHBOURS = 8  # nearest samples each atlas sample is solved again from, per round
 

@@ -23,7 +23,6 @@ Panda (200 targets) hopping the answers of 8 nearest samples raised the share th
 
 from __future__ import annotations
 
-import functools
 import sys
 
 import jax
@@ -109,10 +108,7 @@ def seam_hops(chain: SpatialChain, q):
     return starts, at_lo | at_hi
 
 
-@functools.partial(jax.jit, static_argnames="options")
-def _solve_from(chain, targets, q0, lam0, options, axis):
-    """`newton.solve_candidates`, jitted."""
-    return solve_candidates(chain, targets, q0, lam0, options, axis)
+_solve_from = jax.jit(solve_candidates, static_argnames="options")
 
 
 def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, axis,

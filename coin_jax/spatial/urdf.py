@@ -10,10 +10,10 @@ Joints on the base -> tip path: revolute joints become chain joints; continuous 
 unbounded revolute joints; fixed joints are folded into their neighbours (mass, COM and
 inertia by the parallel-axis theorem, origins composed); prismatic, floating and planar
 joints and mimic joints are rejected with an error naming the joint. Subtrees off the path
-(grippers' fingers, sensors) are frozen at zero joint values and folded into the link they
-hang from, so the chain's total mass is the robot's. Links without <inertial> are massless
-(tool frames); an <inertial> without <mass>, or a chain whose moving links carry no mass at
-all, is an error naming the link.
+(grippers' fingers, sensors) are frozen at zero joint values (or at `joint_values`) and
+folded into the link they hang from, so the chain's total mass is the robot's. Links without
+<inertial> are massless (tool frames); an <inertial> without <mass>, or a chain whose moving
+links carry no mass at all, is an error naming the link.
 
 Exactly flat trailing joints (`flat_joints="freeze"`, the default): a last joint whose axis
 passes through the tip and whose link's centre of mass lies on that axis (a UR wrist 3 with
@@ -119,17 +119,48 @@ def load_urdf(path: str | Path, tip: str, base: str | None = None, name: str | N
     if flat_joints not in FLAT_JOINTS:
         raise ValueError(f"flat_joints: expected one of {FLAT_JOINTS}, got {flat_joints!r}")
     path = Path(path)
+    root = parse_urdf(path)
+    return chain_from_urdf(root, tip, base, name or root.get("name") or path.stem, flat_joints)
+
+
+def parse_urdf(path: str | Path) -> ET.Element:
+    """The <robot> element of a URDF file; ValueError naming the file when it is missing or
+    not XML."""
     try:
-        root = ET.parse(path).getroot()
+        return ET.parse(path).getroot()
     except FileNotFoundError:
         raise ValueError(f"{path}: no such file") from None
     except ET.ParseError as exc:
         raise ValueError(f"{path}: not valid XML ({exc})") from None
-    return chain_from_urdf(root, tip, base, name or root.get("name") or path.stem, flat_joints)
+
+
+def joint_axis(joint: ET.Element) -> np.ndarray:
+    """A joint's <axis> (URDF's default x when absent), as written (not normalised)."""
+    axis_el = joint.find("axis")
+    return _floats(axis_el.get("xyz"), f"joint {joint.get('name')!r} axis") \
+        if axis_el is not None else np.array([1.0, 0.0, 0.0])
+
+
+def joint_motion(joint: ET.Element, value: float):
+    """(R, p) of a joint's motion at `value` in its frame after <origin>: a turn about the
+    axis (revolute, continuous), a slide along it (prismatic); identity for other types."""
+    kind = joint.get("type")
+    if value == 0 or kind not in ("revolute", "continuous", "prismatic"):
+        return np.eye(3), np.zeros(3)
+    axis = joint_axis(joint)
+    axis = axis / np.linalg.norm(axis)
+    if kind == "prismatic":
+        return np.eye(3), axis * value
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(value) * k + (1 - np.cos(value)) * k @ k, np.zeros(3)
 
 
 def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
-                    name: str = "robot", flat_joints: str = "freeze") -> SpatialChain:
+                    name: str = "robot", flat_joints: str = "freeze",
+                    joint_values: dict | None = None) -> SpatialChain:
+    """The chain of `load_urdf` from a parsed <robot>; `joint_values` (joint name -> value)
+    sets the joints of the subtrees off the path, folded into their links (default 0)."""
+    joint_values = joint_values or {}
     links = {link.get("name"): link for link in robot.findall("link")}
     joints = robot.findall("joint")
     parent_of = {}
@@ -173,7 +204,8 @@ def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
         for j in children.get(link_name, []):
             if j.get("name") not in on_path:
                 r, p = _origin(j, f"joint {j.get('name')!r}")
-                fold(body, j.find("child").get("link"), rot @ r, pos + rot @ p)
+                mr, mp = joint_motion(j, joint_values.get(j.get("name"), 0.0))
+                fold(body, j.find("child").get("link"), rot @ r @ mr, pos + rot @ (p + r @ mp))
 
     # walk the path: fixed joints compose into the pending origin (rot, pos), expressed in
     # the frame of the last movable joint (or the base link)
@@ -187,9 +219,7 @@ def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
         if j.get("type") == "fixed":
             fold(bodies[-1], j.find("child").get("link"), rot, pos)
             continue
-        axis_el = j.find("axis")
-        axes.append(_floats(axis_el.get("xyz"), f"joint {jname!r} axis")
-                    if axis_el is not None else np.array([1.0, 0.0, 0.0]))
+        axes.append(joint_axis(j))
         limit = j.find("limit")
         if j.get("type") == "continuous" or limit is None:
             limits.append([-np.inf, np.inf])

@@ -5,18 +5,21 @@ edges (eq 20 generalised), and the smallest base move that restores every margin
 generalised). `closed_loop`: the Fig 8 loop with a 3-D tip load, base repositioning in the
 floor plane and the inertial terms of eq 22-23 in 3-D, in one `lax.scan`, vmapped over
 what-if scenarios. The arm is any `spatial.SpatialChain` whose base carries the rest of the
-robot (`base_mass`, `base_com`); docs/mobile.md.
+robot (`base_mass`, `base_com`); `robot` builds one, with its support polygon, from a URDF
+and a robot file (JSON); docs/mobile.md.
 """
 
 from .closed_loop import (Case, Scenario, Summary, Trajectory, centre_of_mass, initial_posture,
                           inertial_loads, load_force, make_scenario, margins, random_scenarios,
                           simulate, summarize, sweep, zero_moment_point)
+from .robot import Robot, load_robot, robot_from_dict
 from .support import (Stability, SupportPolygon, convex_hull, edge_axes, edge_moments,
                       margin_shift, repositioning, stability, support_polygon, weight_margins)
 
 __all__ = [
-    "Case", "Scenario", "Stability", "Summary", "SupportPolygon", "Trajectory", "centre_of_mass",
-    "convex_hull", "edge_axes", "edge_moments", "inertial_loads", "initial_posture", "load_force",
-    "make_scenario", "margin_shift", "margins", "random_scenarios", "repositioning", "simulate",
-    "stability", "summarize", "support_polygon", "sweep", "weight_margins", "zero_moment_point",
+    "Case", "Robot", "Scenario", "Stability", "Summary", "SupportPolygon", "Trajectory",
+    "centre_of_mass", "convex_hull", "edge_axes", "edge_moments", "inertial_loads",
+    "initial_posture", "load_force", "load_robot", "make_scenario", "margin_shift", "margins",
+    "random_scenarios", "repositioning", "robot_from_dict", "simulate", "stability",
+    "summarize", "support_polygon", "sweep", "weight_margins", "zero_moment_point",
 ]

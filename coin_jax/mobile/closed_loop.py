@@ -38,7 +38,11 @@ from ..spatial.problem import com_positions, forward_kinematics, joint_frames, t
 from .support import (UP, SupportPolygon, edge_axes, edge_moments, margin_shift,
                       repositioning)
 
-LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=12, max_step=0.5)
+# a warm start on an active joint limit is moved inside and re-enters the barrier: 14
+# iterations for TIAGo's arm at a shoulder limit, so 12 (enough without limits) is not. A
+# larger cap (80) lets an update wander to another branch of optima, a jump of the posture
+# whose finite-difference inertial loads are spurious: a failed update holds the posture
+LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=30, max_step=0.5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,11 +87,12 @@ class Case:
     steps: int = 250         # samples simulated
     max_speed: float = 0.5   # base speed bound, m/s
     servo_time: float = 0.1  # time constant of the base servo near its goal, s
+    options: SolverOptions = LOOP_OPTIONS  # Newton's for each posture update
 
 
 jax.tree_util.register_dataclass(
     Case, data_fields=["arm", "support", "target"],
-    meta_fields=["period", "steps", "max_speed", "servo_time"])
+    meta_fields=["period", "steps", "max_speed", "servo_time", "options"])
 
 
 class Trajectory(NamedTuple):
@@ -216,7 +221,7 @@ def zero_moment_point(chain: SpatialChain, q, force, inertial, floor):
                       (floor * total[2] - m0[0]) / total[1]])
 
 
-def _step(case: Case, scenario: Scenario, adapt: bool, carry: _Carry, k):
+def _step(case: Case, scenario: Scenario, adapt, carry: _Carry, k):
     T = case.period
     t = k * T
     axes = edge_axes(case.support)
@@ -224,7 +229,12 @@ def _step(case: Case, scenario: Scenario, adapt: bool, carry: _Carry, k):
                             case.max_speed, case.servo_time, T)
     target = case.target - _floor(carry.x)  # the object is fixed; the robot moved
     axis = jax.tree_util.tree_map(lambda a: a[carry.critical], axes)
-    sol = newton_solve(case.arm, target, carry.q1, carry.lam, LOOP_OPTIONS, axis)
+    sol = newton_solve(case.arm, target, carry.q1, carry.lam, case.options, axis)
+    # the warm multipliers can lead the interior point astray where limits become active
+    # (NaN on TIAGo's arm); cold ones from the same posture then usually converge
+    sol = jax.lax.cond(sol.status == Status.CONVERGED, lambda: sol,
+                       lambda: newton_solve(case.arm, target, carry.q1, jnp.zeros_like(carry.lam),
+                                            case.options, axis))
     ok = sol.status == Status.CONVERGED
     q = jnp.where(ok, sol.q, carry.q1)
     lam = jnp.where(ok, sol.lam, carry.lam)
@@ -257,14 +267,15 @@ def _with_base_mass(case: Case, scenario: Scenario) -> Case:
                                                              base_mass=scenario.base_mass))
 
 
-@jax.jit(static_argnames=("adapt",))
-def simulate(case: Case, scenario: Scenario, q0, adapt: bool = True) -> Trajectory:
-    """One closed-loop run from the posture q0 (n,) at rest; vmap over scenarios."""
+@jax.jit
+def simulate(case: Case, scenario: Scenario, q0, adapt=True) -> Trajectory:
+    """One closed-loop run from the posture q0 (n,) at rest; vmap over scenarios. `adapt`
+    (repositioning on or off) is traced: one compilation serves both runs."""
     case = _with_base_mass(case, scenario)
     axes = edge_axes(case.support)
     critical = jnp.argmin(margins(case, q0, jnp.zeros(3, q0.dtype)))
     axis = jax.tree_util.tree_map(lambda a: a[critical], axes)
-    lam0 = newton_solve(case.arm, case.target, q0, jnp.zeros(3, q0.dtype), LOOP_OPTIONS,
+    lam0 = newton_solve(case.arm, case.target, q0, jnp.zeros(3, q0.dtype), case.options,
                         axis).lam
     zero = jnp.zeros(2, q0.dtype)
     carry = _Carry(zero, zero, zero, q0, q0, lam0, critical)
@@ -286,8 +297,8 @@ def summarize(traj: Trajectory) -> Summary:
                    first_time(traj.violated), jnp.sum(traj.status != Status.CONVERGED))
 
 
-@jax.jit(static_argnames=("adapt",))
-def sweep(case: Case, scenarios: Scenario, q0, adapt: bool = True) -> Summary:
+@jax.jit
+def sweep(case: Case, scenarios: Scenario, q0, adapt=True) -> Summary:
     """Summaries of a batch of scenarios (leading axis) in one vmapped call."""
     return jax.vmap(lambda s: summarize(simulate(case, s, q0, adapt)))(scenarios)
 

@@ -159,27 +159,37 @@ def plot_adaptive_snapshots(arm, base_com, pivot, target, traj, path: str | Path
     plt.close(fig)
 
 
-def plot_adaptive_timeseries(adapted, baseline, delta_eta: float, path: str | Path) -> None:
-    """Tip load, eq 20 margin with and without adaptation, base position and acceleration."""
-    t = np.asarray(adapted.time)
+def _load_margin_base(time, load, margin, margin_baseline, delta_eta, ylabel, base_lines,
+                      path) -> None:
+    """Three stacked axes: the tip load; the margin with and without adaptation against
+    delta_eta and 0; the base's lines [(values, label, line width)]."""
+    t = np.asarray(time)
     fig, axes = plt.subplots(3, 1, figsize=(7, 6.4), sharex=True)
-    axes[0].plot(t, np.asarray(adapted.load), color="k")
+    axes[0].plot(t, np.asarray(load), color="k")
     axes[0].set_ylabel("tip load [kg]")
-    axes[1].plot(t, np.asarray(adapted.margin), label="adaptive")
-    axes[1].plot(t, np.asarray(baseline.margin), label="no adaptation")
+    axes[1].plot(t, np.asarray(margin), label="adaptive")
+    axes[1].plot(t, np.asarray(margin_baseline), label="no adaptation")
     axes[1].axhline(delta_eta, color="grey", ls="--", lw=0.8, label="delta_eta")
     axes[1].axhline(0.0, color="tab:red", lw=0.8, label="tip-over")
-    axes[1].set_ylabel("margin [kg m]")
-    axes[1].legend(fontsize=7)
-    axes[2].plot(t, np.asarray(adapted.base_x), label="base position [m]")
-    axes[2].plot(t, np.asarray(adapted.base_accel), lw=0.8, label="base acceleration [m/s^2]")
+    axes[1].set_ylabel(ylabel)
+    for values, label, width in base_lines:
+        axes[2].plot(t, np.asarray(values), lw=width, label=label)
     axes[2].set_xlabel("t [s]")
-    axes[2].legend(fontsize=7)
+    for ax in axes[1:]:
+        ax.legend(fontsize=7)
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_adaptive_timeseries(adapted, baseline, delta_eta: float, path: str | Path) -> None:
+    """Tip load, eq 20 margin with and without adaptation, base position and acceleration."""
+    _load_margin_base(adapted.time, adapted.load, adapted.margin, baseline.margin, delta_eta,
+                      "margin [kg m]", [(adapted.base_x, "base position [m]", 1.5),
+                                        (adapted.base_accel, "base acceleration [m/s^2]", 0.8)],
+                      path)
 
 
 def plot_adaptive_sweep(loads, base_masses, travel, tipped, tipped_baseline,
@@ -202,6 +212,59 @@ def plot_adaptive_sweep(loads, base_masses, travel, tipped, tipped_baseline,
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _top(xz):
+    """Floor points (..., 2) in the robot frame (x, z) -> the top view's (x, left = -z)."""
+    xz = np.asarray(xz)
+    return xz[..., 0], -xz[..., 1]
+
+
+def plot_support_top_view(polygon, target, adapted, baseline, path: str | Path,
+                          title: str = "") -> None:
+    """Top view in the robot frame (x forward, left up): the support polygon, the robot's
+    centre of mass (load excluded) and zero-moment point tracks and the object's track,
+    without and with adaptation (mobile.Trajectory); a cross where the robot tips."""
+    vertices = np.asarray(polygon.vertices)
+    ring = np.vstack([vertices, vertices[:1]])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), sharex=True, sharey=True)
+    for ax, run, label in ((axes[0], baseline, "without adaptation"),
+                           (axes[1], adapted, "with adaptation")):
+        ax.fill(*_top(ring), color="tab:green", alpha=0.12)
+        ax.plot(*_top(ring), color="tab:green", lw=1.2, label="support polygon")
+        ax.plot(*_top(np.asarray(run.com)[:, [0, 2]]), color="tab:blue", lw=3, alpha=0.6,
+                label="centre of mass")
+        ax.plot(*_top(run.zmp), color="tab:orange", lw=1.0, label="zero-moment point")
+        obj = np.asarray(target)[[0, 2]] - np.asarray(run.base)
+        ax.plot(*_top(obj), color="k", lw=1.0, ls=":", label="object")
+        ax.plot(*_top(obj[:1]), "ko", ms=4)
+        tipped = np.min(np.asarray(run.margins), -1) < 0
+        if np.any(tipped):
+            k = int(np.argmax(tipped))
+            ax.plot(*_top(np.asarray(run.zmp)[k]), "x", color="tab:red", ms=9, mew=2,
+                    label=f"tips, t = {float(run.time[k]):.2f} s")
+        ax.set_title(label)
+        ax.set_xlabel("x forward [m] (robot frame)")
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[0].set_ylabel("left [m] (= -z)")
+    if title:
+        fig.suptitle(f"{title}: top view")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_mobile_timeseries(adapted, baseline, delta_eta: float, path: str | Path) -> None:
+    """Tip load, smallest margin over the edges with and without adaptation, base travel and
+    acceleration (mobile.Trajectory)."""
+    norm = lambda v: np.linalg.norm(np.asarray(v), axis=-1)  # noqa: E731
+    _load_margin_base(adapted.time, adapted.load, np.min(np.asarray(adapted.margins), -1),
+                      np.min(np.asarray(baseline.margins), -1), delta_eta,
+                      "smallest margin [kg m]",
+                      [(norm(adapted.base), "base travel [m]", 1.5),
+                       (norm(adapted.base_accel), "|base acceleration| [m/s^2]", 0.8)], path)
 
 
 def plot_spatial_tracking(chain, points, track, path: str | Path, every: int = 25,

@@ -8,6 +8,8 @@ and DIR/adaptive_{snapshots,timeseries,sweep}.png; prints a short table. Heavy i
 overrides any of its fields: arm (preset name or arm object), base_com, pivot, target
 ([x, y] m, arm frame), period, duration, max_speed, servo_time, and the scenario fields
 load_mass, ramp_time, base_mass, delta_eta, force_noise, max_accel, seed.
+
+--robot ROBOT.json runs the 3-D loop on a whole robot instead (`adapt_robot`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import math
 import time
 from pathlib import Path
 
+from . import adapt_robot
 from .options import output_dir, positive_int
 
 PRESET = "case-study"
@@ -29,7 +32,8 @@ _NON_NEGATIVE = ("load_mass", "delta_eta", "force_noise")
 
 
 def add_parser(subparsers) -> None:
-    """Register `adapt [--scenario PRESET|FILE.json] [--scenarios N] [--no-adapt] --out DIR`."""
+    """Register `adapt [--scenario PRESET|FILE.json] [--scenarios N] [--no-adapt] --out DIR`
+    and `adapt --robot ROBOT.json [task options] --out DIR` (`adapt_robot`)."""
     a = subparsers.add_parser("adapt", help="adaptive manipulation (Section III): case study, "
                                             "baseline without adaptation, what-if sweep")
     a.add_argument("--scenario", "--config", dest="scenario", default=PRESET,
@@ -40,10 +44,21 @@ def add_parser(subparsers) -> None:
     a.add_argument("--no-adapt", action="store_true",
                    help="timeseries.csv and the snapshots show the run without adaptation")
     a.add_argument("--out", required=True, help="directory for summary.json, CSV and figures")
+    adapt_robot.add_arguments(a)
     a.set_defaults(func=run)
 
 
 def run(args) -> None:
+    robot_only = [k for k in adapt_robot.TASK_DEFAULTS.keys() | {"target", "load", "delta_eta"}
+                  if getattr(args, k) is not None]
+    if args.robot is not None:
+        if args.scenario != PRESET or args.no_adapt:
+            raise ValueError("--robot: runs the 3-D loop on a whole robot; --scenario and "
+                             "--no-adapt are for the planar case study")
+        adapt_robot.run_robot(args)
+        return
+    if robot_only:
+        raise ValueError(f"--{sorted(robot_only)[0].replace('_', '-')}: needs --robot")
     run_adapt(args.scenario, args.out, args.scenarios, args.seed, show_baseline=args.no_adapt)
 
 
@@ -202,12 +217,16 @@ def _write_timeseries(path: Path, run, baseline) -> None:
 
 
 def _print_table(summary: dict) -> None:
-    a, b, s = summary["adapted"], summary["baseline"], summary["sweep"]
+    a, b = summary["adapted"], summary["baseline"]
     tip = lambda r: f"yes, t = {r['tip_time_s']:.2f} s" if r["tipped_over"] else "no"  # noqa: E731
     print(f"{'run':<16}{'travel [m]':>11}{'min margin':>12}  tips over")
     print(f"{'adaptive':<16}{a['total_displacement_m']:>11.3f}{a['min_margin']:>12.2f}  {tip(a)}")
     print(f"{'no adaptation':<16}{b['total_displacement_m']:>11.3f}{b['min_margin']:>12.2f}  "
           f"{tip(b)}")
+    if "sweep" not in summary:
+        print(f"({summary['seconds']:.1f} s)")
+        return
+    s = summary["sweep"]
     print(f"sweep of {s['scenarios']} scenarios: upright {100 * s['upright_rate_adapted']:.1f} % "
           f"adaptive, {100 * s['upright_rate_baseline']:.1f} % without "
           f"({summary['seconds']:.1f} s)")

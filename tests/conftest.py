@@ -9,6 +9,7 @@ installed but broken extra cannot pass unnoticed).
 import os
 
 import jax
+import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
@@ -27,6 +28,20 @@ def missing_robot_data(reason: str):
     if os.environ.get("COIN_JAX_REQUIRE_ROBOTS") == "1":
         pytest.fail(f"robot data required (COIN_JAX_REQUIRE_ROBOTS=1) but {reason}")
     pytest.skip(f"{reason} (optional extra `robots`)")
+
+
+def pin_configuration(model, values: dict):
+    """Pinocchio's configuration vector: the named joints at `values`, every other joint
+    neutral (an unbounded revolute joint is (cos, sin))."""
+    import pinocchio as pin
+    config = pin.neutral(model)
+    for name, value in values.items():
+        joint = model.joints[model.getJointId(name)]
+        if joint.nq == 2:
+            config[joint.idx_q:joint.idx_q + 2] = np.cos(value), np.sin(value)
+        else:
+            config[joint.idx_q] = value
+    return config
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import missing_robot_data
+from conftest import missing_robot_data, pin_configuration
 
 from coin_jax import mobile
 from coin_jax.spatial import urdf
@@ -51,17 +51,6 @@ def _random_base(robot, rng) -> dict:
             for name in robot.base_configuration if joints[name].find("mimic") is None}
 
 
-def _pin_configuration(model, values):
-    config = pin.neutral(model)
-    for name, value in values.items():
-        joint = model.joints[model.getJointId(name)]
-        if joint.nq == 2:  # unbounded revolute: (cos, sin)
-            config[joint.idx_q:joint.idx_q + 2] = np.cos(value), np.sin(value)
-        else:
-            config[joint.idx_q] = value
-    return config
-
-
 def _inside(vertices, point):
     """Strictly inside a convex polygon given in boundary order (either sense)."""
     edges = np.roll(vertices, -1, 0) - vertices
@@ -94,7 +83,7 @@ def test_whole_robot_mass_and_centre_of_mass_match_pinocchio(robot):
         r = mobile.robot_from_dict({**spec, "base_configuration": base}, "robot", folder)
         for q in rng.uniform(limits[:, 0], limits[:, 1], (N_POSTURES, r.arm.n)):
             values = {**r.base_configuration, **dict(zip(r.arm.joint_names, q))}
-            expected = pin.centerOfMass(model, data, _pin_configuration(model, values))
+            expected = pin.centerOfMass(model, data, pin_configuration(model, values))
             assert r.arm.total_mass == pytest.approx(data.mass[0], abs=TOL)
             np.testing.assert_allclose(np.asarray(com(r.arm, jnp.asarray(q))),
                                        urdf.URDF_TO_COIN @ expected, atol=TOL)
@@ -116,7 +105,7 @@ def test_no_load_margins_are_positive_exactly_when_the_centre_of_mass_is_inside(
     outcomes = set()
     for q in rng.uniform(limits[:, 0], limits[:, 1], (N_POSTURES, r.arm.n)):
         values = {**r.base_configuration, **dict(zip(r.arm.joint_names, q))}
-        c = urdf.URDF_TO_COIN @ pin.centerOfMass(model, data, _pin_configuration(model, values))
+        c = urdf.URDF_TO_COIN @ pin.centerOfMass(model, data, pin_configuration(model, values))
         for shift in rng.uniform(-size, size, (N_SHIFTS, 2)):
             polygon = r.support._replace(vertices=r.support.vertices + shift)
             m = np.asarray(margins(mobile.Case(r.arm, polygon, jnp.zeros(3)), jnp.asarray(q),

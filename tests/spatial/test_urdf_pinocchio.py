@@ -11,7 +11,7 @@ Frames: coin = URDF_TO_COIN @ urdf, relative to the base link."""
 import jax
 import numpy as np
 import pytest
-from conftest import missing_robot_data
+from conftest import missing_robot_data, pin_configuration
 
 from coin_jax import spatial as sp
 from coin_jax.spatial import urdf
@@ -28,14 +28,7 @@ N_POSTURES = 8
 
 def _pin_configuration(model, chain, q):
     """Pinocchio's configuration vector: our joints at q, every other joint neutral."""
-    config = pin.neutral(model)
-    for name, angle in zip(chain.joint_names, q):
-        joint = model.joints[model.getJointId(name)]
-        if joint.nq == 2:  # unbounded revolute: (cos, sin)
-            config[joint.idx_q:joint.idx_q + 2] = np.cos(angle), np.sin(angle)
-        else:
-            config[joint.idx_q] = angle
-    return config
+    return pin_configuration(model, dict(zip(chain.joint_names, q)))
 
 
 def _chain_link_of(model, chain):

@@ -1,5 +1,13 @@
 """Shared fixtures: trained tables and robots, built once per session.
 
+Compilation dominates the suite (each distinct spatial solver shape compiles for 5-15 s).
+The suite runs on every core (pytest-xdist, `-n auto` in pyproject.toml, one file per
+worker so module fixtures are built once), and the workers share JAX's persistent
+compilation cache in pytest's cache directory (`.pytest_cache/d/jax-compilation`,
+`JAX_COMPILATION_CACHE_DIR` so that the notebook kernels share it too): a program one
+worker compiled is loaded by the others and by later runs (`-m slow`, `-m robots`,
+reruns). `pytest --cache-clear` (or `-p no:cacheprovider`) starts from an empty cache.
+
 Markers (pyproject.toml): `slow` (long checks, run with -m slow) and `robots` (needs the
 `robots` extra; every test that uses a robot fixture gets it). A robot test skips where the
 extra is not installed, and fails instead when COIN_JAX_REQUIRE_ROBOTS=1 (CI sets it, so an
@@ -15,6 +23,17 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 ROBOT_FIXTURES = {"panda", "example_robot"}
+CACHE_MIN_COMPILE_S = 0.5  # smaller programs compile faster than they load
+
+
+def pytest_configure(config):
+    cache = getattr(config, "cache", None)
+    if cache is None:  # -p no:cacheprovider: no shared compilation cache
+        return
+    folder = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                                   str(cache.mkdir("jax-compilation")))
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
 
 
 def pytest_collection_modifyitems(items):

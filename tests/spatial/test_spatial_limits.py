@@ -52,7 +52,12 @@ def targets_within_limits(chain, rng, count):
 
 
 def solve(chain, targets):
-    return sp.multistart_solve(chain, targets, n_seeds=N_SEEDS, chunk=CHUNK)
+    """The multistart, its batch padded to whole chunks: one compiled shape for every test
+    (a batch smaller than a chunk would compile its own)."""
+    targets = np.asarray(targets)
+    padded = np.concatenate([targets, np.repeat(targets[:1], -len(targets) % CHUNK, 0)])
+    sol = sp.multistart_solve(chain, padded, n_seeds=N_SEEDS, chunk=CHUNK)
+    return jax.tree_util.tree_map(lambda x: x[:len(targets)], sol)
 
 
 # jitted with the chain as an argument: compiled once per joint count

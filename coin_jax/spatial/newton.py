@@ -53,7 +53,10 @@ Status as `core.solution.Status`. CONVERGED: stationarity, h and complementarity
 (max z_j c_j / moment_scale) below tol, and the reduced Hessian of the barrier-free problem on
 the null space of J, of the active limits' rows and of the flat joints' rows positive definite
 (planar/limits.py's second-order test, by a Cholesky of that reduced Hessian less STRICT_MIN
-moment_scale). A start from which the limits block the target ends as max_iter.
+moment_scale). A start from which the limits block the target ends as max_iter, or as
+singular where the iterate, pressing into the limits geometrically, would next leave
+floating-point range (a slack rounded to 0, multipliers overflowing): that step is refused and
+the last iterate returned, so finite inputs never give a non-finite posture (`_step`).
 `active_limits` reports which limits a solution meets. Joints without limits are returned
 wrapped to [-pi, pi); limited joints as solved, within their limits (hi may exceed pi: the
 Panda's joint 6).
@@ -418,9 +421,19 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     slack = _slack(q, b, mask)
     z = clip_multipliers(st.z + alpha_z * dz, mu, slack, mask)
     grad, hess, h, jac = lagrangian_derivatives(chain, q, lam, target, axis)
-    return _State(q, lam, z, mu_rel, grad, hess, h, jac,
-                  _errors(chain, grad, h, z, slack, mask, 0.0), st.it + 1, singular, st.active,
-                  st.flat)
+    new = _State(q, lam, z, mu_rel, grad, hess, h, jac,
+                 _errors(chain, grad, h, z, slack, mask, 0.0), st.it + 1, singular, st.active,
+                 st.flat)
+    # The fraction-to-boundary rule keeps c > 0 in exact arithmetic only: where the limits
+    # block the target, the iterate presses into them geometrically (c / 100 a step at
+    # tau = 0.99) while lam and z grow, until q + alpha dq rounds onto the bound (c = 0,
+    # mu / c = inf) or the multipliers overflow, and the next step is NaN. Such a step cannot
+    # proceed: it is refused, the last (finite) iterate kept, and the solve ends as singular.
+    usable = all_finite(new.q, new.lam, new.z, new.grad, new.hess, new.h, new.jac, new.res) \
+        & jnp.all(jnp.where(mask, slack > 0, True))
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(usable, a, b), new,
+        st._replace(it=st.it + 1, singular=jnp.asarray(True)))
 
 
 def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:

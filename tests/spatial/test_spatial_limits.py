@@ -173,6 +173,27 @@ def test_statuses_and_seeds_within_one_sided_limits():
     assert sp.active_limits(chain, sol.q).shape == (4, 5, 2)
 
 
+def test_limits_that_block_the_target_end_singular_never_nonfinite():
+    """Targets within the reach bound that the limits put out of reach (two behind the
+    turntable's yaw range, one too close for the curl the pitch limits allow): the iterate
+    presses into two or three limits geometrically while lam and z grow, until a slack rounds
+    to 0; that step used to return NaN (status nonfinite from finite inputs). Now it is
+    refused: singular, the last iterate, finite and within the limits. The multistart's
+    candidates end the same way."""
+    lim = np.array([[-1.0, 1.0], [-0.3, 1.2], [-0.2, 1.5], [-0.2, 1.5], [-0.2, 1.5]])
+    chain = turntable5(lim)
+    targets = np.array([[-0.6, -0.4, -0.2], [-0.5, 0.0, 0.3], [0.6, 0.2, 0.1]])
+    q0 = np.tile([0.3, 0.1, 0.3, 0.4, 0.2], (3, 1))
+    sol = jax.vmap(lambda t, q: sp.newton_solve(chain, t, q, jnp.zeros(3)))(targets, q0)
+    np.testing.assert_array_equal(sol.status, [Status.SINGULAR] * 3)
+    assert np.all(np.asarray(sol.iterations) < 30)  # refused before the cap, not at it
+    for s in (sol, solve(chain, targets)):
+        q = np.asarray(s.q)
+        assert np.all(np.isfinite(q)) and np.all(np.isfinite(np.asarray(s.eta)))
+        assert np.all((q >= lim[:, 0]) & (q <= lim[:, 1]))
+        assert not np.any(np.asarray(s.status) == Status.NONFINITE)
+
+
 def test_panda_reaches_targets_in_front_within_its_limits(panda):
     rng = np.random.default_rng(5)
     # 0.3 ... 0.6 m ahead, 0.1 ... 0.7 m up, +-0.3 m to the side (COIN frame: y up)

@@ -231,7 +231,8 @@ def _step(case: Case, scenario: Scenario, adapt, carry: _Carry, k):
     axis = jax.tree_util.tree_map(lambda a: a[carry.critical], axes)
     sol = newton_solve(case.arm, target, carry.q1, carry.lam, case.options, axis)
     # the warm multipliers can lead the interior point astray where limits become active
-    # (NaN on TIAGo's arm); cold ones from the same posture then usually converge
+    # (singular on TIAGo's arm at sample 100 of the default run); cold ones from the same
+    # posture then usually converge
     sol = jax.lax.cond(sol.status == Status.CONVERGED, lambda: sol,
                        lambda: newton_solve(case.arm, target, carry.q1, jnp.zeros_like(carry.lam),
                                             case.options, axis))

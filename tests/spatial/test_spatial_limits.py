@@ -63,6 +63,7 @@ def solve(chain, targets):
 # jitted with the chain as an argument: compiled once per joint count
 eta, eta_grad = jax.jit(sp.tilting_moment), jax.jit(jax.grad(sp.tilting_moment, 1))
 fk, fk_jac = jax.jit(sp.forward_kinematics), jax.jit(jax.jacfwd(sp.forward_kinematics, 1))
+newton = jax.jit(sp.newton_solve)  # one task; every 5-joint test shares its compilation
 
 
 def slsqp_best(chain, target, starts):
@@ -158,8 +159,7 @@ def test_limit_that_excludes_the_unconstrained_optimum():
     eta, _ = slsqp_best(chain, target[0], [sol.q[0] + 0.02, q_free])
     assert abs(sol.eta[0] - eta) <= ETA_TOL
     # the local solve from the unconstrained optimum, outside the limits, moves inside first
-    local = jax.jit(sp.newton_solve)(chain, jnp.asarray(target[0]), jnp.asarray(q_free),
-                                     jnp.asarray(free.lam[0]))
+    local = newton(chain, jnp.asarray(target[0]), jnp.asarray(q_free), jnp.asarray(free.lam[0]))
     assert abs(float(local.eta) - sol.eta[0]) <= ETA_TOL
     np.testing.assert_array_equal(sp.active_limits(chain, local.q), active)
 
@@ -189,7 +189,8 @@ def test_limits_that_block_the_target_end_singular_never_nonfinite():
     chain = turntable5(lim)
     targets = np.array([[-0.6, -0.4, -0.2], [-0.5, 0.0, 0.3], [0.6, 0.2, 0.1]])
     q0 = np.tile([0.3, 0.1, 0.3, 0.4, 0.2], (3, 1))
-    sol = jax.vmap(lambda t, q: sp.newton_solve(chain, t, q, jnp.zeros(3)))(targets, q0)
+    sol = [newton(chain, jnp.asarray(t), jnp.asarray(q), jnp.zeros(3)) for t, q in zip(targets, q0)]
+    sol = jax.tree_util.tree_map(lambda *x: np.stack(x), *sol)
     np.testing.assert_array_equal(sol.status, [Status.SINGULAR] * 3)
     assert np.all(np.asarray(sol.iterations) < 30)  # refused before the cap, not at it
     for s in (sol, solve(chain, targets)):

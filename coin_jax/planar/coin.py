@@ -7,17 +7,29 @@ tip on P (eq 12-14), and Newton on the KKT system finishes from there.
 Methods:
   paper: the x-axis ray only, its single degree-10 fit, one warm start, the training
       multipliers lam*(R) and plain Newton, as the paper does.
-  coin (default): the piecewise fits of all rays and their mirror images (ray a mirrored is
-      ray -a, with posture -q*); the `n_candidates` rays nearest to beta are all tried in one
-      batch and the lowest-eta converged minimum wins. The multipliers start from their
-      least-squares estimate at the rotated posture, since eta is not rotation invariant.
-Within joint limits (an arm with `has_limits`) every candidate is moved inside the limits
-and solved by the interior point (`planar.limits`).
+  coin (default), for an arm without limits: a lookup in the training samples. The rays are
+      evenly spaced over [0, pi] and the samples evenly over the radius, so the cell of the
+      (ray, radius) grid holding P is arithmetic (a target below the x-axis is solved as its
+      mirror image, q -> -q, lam_2 -> -lam_2). Where the cell's four corners belong to one
+      family of optima (`training.lookup_arrays`) the start is their bilinear blend, as link
+      directions turned onto beta, with the blended multipliers: one Newton lane per target.
+      Where they do not (a family boundary crosses the cell, a few % of the workspace), the
+      nearest corner turned onto beta starts, and one representative of every other family
+      is tried too, in a compacted pass (`best_over_candidates`); the lowest-eta converged
+      minimum wins. `n_candidates` caps the starts per target.
+  coin with joint limits (or a table of one ray): the piecewise fits of all rays and their
+      mirror images (ray a mirrored is ray -a, with posture -q*); the `n_candidates` rays
+      nearest to beta are all tried in one batch and the lowest-eta converged minimum wins.
+      The multipliers start from their least-squares estimate at the rotated posture, since
+      eta is not rotation invariant. Every candidate is moved inside the limits and solved by
+      the interior point (`planar.limits`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,14 +38,23 @@ import numpy as np
 from ..core.angles import wrap_angle
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import PolyFit, evaluate_fit
-from ..core.solution import Solution, SolverOptions
+from ..core.solution import Solution, SolverOptions, Status
 from .arm import PlanarArm
 from .multistart import check_targets, multistart_solve, solve_candidates
+from .newton import direction_kernel, sweep_batch
 from .problem import multiplier_estimate
 from .training import TrainingTable
 
 METHODS = ("coin", "paper")
 DEFAULT_CANDIDATES = 4
+CORNERS = 4              # corners of a lookup cell: at most this many families per target
+EXTRA_CELLS = 2.0        # an extra sample this many cells from the target joins its starts
+DEFAULT_SHARE = 1 / 16   # tasks whose other starts run in the first pass (`secondary_capacity`)
+LANES_PER_TASK = 2       # ... lanes each (a cell with three families needs two)
+SHARE_MARGIN = 1.25      # that share over the table's share of targets in mixed cells
+FIRST_PASS = 2           # Newton iterations per lane and sweep (`newton.sweep_batch`)
+SWEEP_SHARE = 1 / 4      # ... the share of the lanes gathered per sweep
+BLOCK = 1024             # ... and lanes per cache-sized block
 
 
 def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates: int,
@@ -75,8 +96,223 @@ def paper_warm_start(arm: PlanarArm, fit: PolyFit, targets):
     return (sigma[:, None, :n] + beta[:, None, None]), sigma[:, None, n:]
 
 
-@jax.jit(static_argnames=("n_candidates", "options"))
-def coin_batch(arm, rays, targets, n_candidates, options):
+class _Cell(NamedTuple):
+    """Where targets (T, 2) fall in the lookup grid, and how a corner is turned onto them."""
+
+    k: jax.Array       # (T,) ray cell: between rays k and k + 1
+    j: jax.Array       # (T,) radius cell: between samples j and j + 1
+    weights: jax.Array  # (T, 4) bilinear weights of the corners
+    near: jax.Array    # (T,) the nearest corner
+    cos_turn: jax.Array  # (T,) cos (beta - a_k), beta of the mirror image above the x-axis
+    sin_turn: jax.Array  # (T,) sin (beta - a_k)
+    sign: jax.Array    # (T,) -1 below the x-axis (the start is the mirror image), else 1
+
+
+def _locate(lookup: dict, targets) -> _Cell:
+    cells, grid, ray_cs = lookup["cells"], lookup["grid"], lookup["ray_cs"]
+    n_a, n_r = cells.shape[0], cells.shape[1]
+    x, y = targets[:, 0], targets[:, 1]
+    sign = jnp.where(y < 0, -1.0, 1.0)
+    y = jnp.abs(y)
+    radius = jnp.sqrt(x * x + y * y)
+    u = jnp.nan_to_num(jnp.arctan2(y, x) / grid[2])
+    v = jnp.nan_to_num((radius - grid[0]) / grid[1])
+    k, j = jnp.clip(jnp.floor(u), 0, n_a - 1), jnp.clip(jnp.floor(v), 0, n_r - 1)
+    w, f = jnp.clip(u - k, 0.0, 1.0), jnp.clip(v - j, 0.0, 1.0)
+    k, j = k.astype(jnp.int32), j.astype(jnp.int32)
+    inside = radius > 0  # at the base any direction serves
+    ux = jnp.where(inside, x / jnp.where(inside, radius, 1.0), 1.0)
+    uy = jnp.where(inside, y / jnp.where(inside, radius, 1.0), 0.0)
+    ca, sa = ray_cs[k, 0], ray_cs[k, 1]
+    weights = jnp.stack([(1 - f) * (1 - w), f * (1 - w), (1 - f) * w, f * w], -1)
+    near = (f > 0.5).astype(jnp.int32) + 2 * (w > 0.5).astype(jnp.int32)
+    return _Cell(k, j, weights, near, ux * ca + uy * sa, uy * ca - ux * sa, sign)
+
+
+def _turned(n: int, corner, cos_turn, sin_turn, sign):
+    """A corner [cos q, sin q, lam] (..., 2n + 2) of ray k turned by beta - a_k and mirrored
+    below the x-axis: the start as directions (..., 2n) and multipliers (..., 2)."""
+    c, s, lam = corner[..., :n], corner[..., n:2 * n], corner[..., 2 * n:]
+    cp, sp, sg = cos_turn[..., None], sin_turn[..., None], sign[..., None]
+    directions = jnp.concatenate([c * cp - s * sp, (s * cp + c * sp) * sg], -1)
+    return directions, jnp.concatenate([lam[..., :1], lam[..., 1:] * sg], -1)
+
+
+def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
+    """Every target's first start (T, 2n), (T, 2): the blend of a one-family cell, the
+    nearest corner of a mixed one; and which other corners start too (T, 4) (one per other
+    family, at most n_candidates - 1). Written value by value on the gathered cell rows (XLA
+    then emits a few elementwise loops instead of one per array operation)."""
+    cells = lookup["cells"]
+    width = cells.shape[-1]
+    row = cells.reshape(-1, CORNERS * width)[at.k * cells.shape[1] + at.j]  # (T, 4 width)
+    value = lambda c, i: row[:, c * width + i]  # noqa: E731
+    family = [value(c, 2 * n + 2) for c in range(CORNERS)]
+    uniform = (family[1] == family[0]) & (family[2] == family[0]) & (family[3] == family[0])
+
+    def start(i):  # value i of the start, still on ray k
+        blend = sum(at.weights[:, c] * value(c, i) for c in range(CORNERS))
+        nearest = sum(jnp.where(at.near == c, value(c, i), 0.0) for c in range(CORNERS))
+        return jnp.where(uniform, blend, nearest)
+    cs = [start(i) for i in range(2 * n + 2)]
+    norm = [jax.lax.rsqrt(cs[i] ** 2 + cs[n + i] ** 2) for i in range(n)]
+    first = jnp.stack([cs[i] * norm[i] for i in range(n)] + [cs[n + i] * norm[i] for i in range(n)]
+                      + cs[2 * n:], -1)
+    own = sum(jnp.where(at.near == c, family[c], 0.0) for c in range(CORNERS))
+    others = jnp.stack([(value(c, 2 * n + 3) > 0.5) & (family[c] != own) & ~uniform
+                        for c in range(CORNERS)], -1)
+    if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
+        others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
+    return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others)
+
+
+def _extra_start(arm: PlanarArm, lookup: dict, targets, extra_targets, extra_q):
+    """The nearest extra sample turned onto each target's beta (T, 2n), (T, 2), and whether
+    it lies within EXTRA_CELLS cells of the target (T,)."""
+    grid = lookup["grid"]
+    gap = jnp.linalg.norm(targets[:, None] - extra_targets[None], axis=-1)
+    e = jnp.argmin(gap, axis=1)
+    turn = jnp.arctan2(targets[:, 1], targets[:, 0]) - \
+        jnp.arctan2(extra_targets[e, 1], extra_targets[e, 0])
+    q = extra_q[e] + turn[:, None]
+    radius = jnp.linalg.norm(targets, axis=-1)
+    near = jnp.min(gap, axis=1) <= EXTRA_CELLS * (grid[1] + radius * grid[2])
+    return jnp.concatenate([jnp.cos(q), jnp.sin(q)], -1), multiplier_estimate(arm, q), near
+
+
+class _Starts(NamedTuple):
+    """The default method's starts: every target's first one, which other slots it uses
+    (T, S), and how to build slot s >= 1 of any task (a corner, or the extra sample)."""
+
+    first: jax.Array      # (T, 2n) directions
+    first_lam: jax.Array  # (T, 2)
+    others: jax.Array     # (T, S) bool: slot s + 1 is used
+    build: object         # (tasks (L,), slots (L,) in 1..S) -> directions (L, 2n), lam (L, 2)
+
+
+def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
+    n, lookup = arm.n, rays["lookup"]
+    at = _locate(lookup, targets)
+    first, first_lam, others = _first_starts(n, lookup, at, n_candidates)
+    extra = rays["extra_targets"].shape[0] > 0
+    if extra:
+        extra_cs, extra_lam, near = _extra_start(arm, lookup, targets, rays["extra_targets"],
+                                                 rays["extra_q"])
+        others = jnp.concatenate([others, near[:, None]], -1)
+
+    def build(task, slot):
+        corner = lookup["cells"][at.k[task], at.j[task], jnp.minimum(slot - 1, CORNERS - 1),
+                                 :2 * n + 2]
+        cs, lam = _turned(n, corner, at.cos_turn[task], at.sin_turn[task], at.sign[task])
+        if extra:
+            is_extra = (slot == CORNERS + 1)[:, None]
+            cs = jnp.where(is_extra, extra_cs[task], cs)
+            lam = jnp.where(is_extra, extra_lam[task], lam)
+        return cs, lam
+    return _Starts(first, first_lam, others, build)
+
+
+def lookup_starts(arm: PlanarArm, rays: dict, targets, n_candidates: int = CORNERS):
+    """Every start of the default method for targets (T, 2) from the lookup cells
+    (`training.lookup_arrays`) and the extra samples, as link directions: cs0 (T, C, 2n) =
+    [cos q0, sin q0], lam0 (T, C, 2) and used (T, C) bool. Slot 0 (always used) is the blend
+    of a one-family cell or the nearest corner of a mixed one; slots 1..4 the cell's corners
+    (used in mixed cells only: one per other family, at most n_candidates - 1); with extra
+    samples a last slot, the nearest one turned onto beta, used within EXTRA_CELLS cells."""
+    st = _lookup(arm, rays, targets, n_candidates)
+    t, slots = st.others.shape
+    task = jnp.repeat(jnp.arange(t), slots)
+    cs, lam = st.build(task, jnp.tile(jnp.arange(1, slots + 1), t))
+    cs0 = jnp.concatenate([st.first[:, None], cs.reshape(t, slots, -1)], 1)
+    lam0 = jnp.concatenate([st.first_lam[:, None], lam.reshape(t, slots, 2)], 1)
+    return cs0, lam0, jnp.concatenate([jnp.ones((t, 1), bool), st.others], 1)
+
+
+def best_over_candidates(solve, targets, starts: _Starts, capacity: int | None = None
+                         ) -> Solution:
+    """Per task, the lowest-eta converged minimum over its used starts (with none converged,
+    the first start's answer), as one batch solve(targets, starts, lam) (e.g.
+    `newton.sweep_batch`) of every task's first start and the other starts: all of them
+    where `capacity` is None, else the next LANES_PER_TASK other starts of up to `capacity`
+    tasks (compacted), and more passes of the same shape while some are left (the first
+    starts' lanes then idle)."""
+    t, kinds = starts.others.shape
+    if capacity is None:
+        capacity, per_task = t, kinds
+    else:
+        capacity, per_task = min(t, capacity), min(kinds, LANES_PER_TASK)
+    nan = jnp.full_like(targets, jnp.nan)
+
+    def one_pass(pending, best, first):
+        if capacity == t:  # every task fits: no compaction
+            chosen = jnp.arange(t)
+        else:
+            chosen = jnp.nonzero(jnp.any(pending, -1), size=capacity, fill_value=t)[0]
+        task = jnp.minimum(chosen, t - 1)
+        left = pending[task] & (chosen < t)[:, None]           # (capacity, kinds)
+        if per_task == kinds:
+            slot, valid = jnp.broadcast_to(jnp.arange(kinds), left.shape), left
+        else:  # the first per_task pending slots of every chosen task
+            rank = jnp.cumsum(left, -1)
+            slot = jnp.stack([jnp.argmax(left & (rank == i + 1), -1) for i in range(per_task)], -1)
+            valid = jnp.take_along_axis(left, slot, -1) & \
+                (jnp.arange(per_task) < jnp.sum(left, -1, keepdims=True))
+        pending = pending.at[jnp.where(valid, task[:, None], t), slot].set(False, mode="drop")
+        task, slot, valid = (jnp.repeat(task, per_task), slot.reshape(-1) + 1, valid.reshape(-1))
+        cs, lam = starts.build(task, slot)
+        main = targets if first is True else jnp.where(first, targets, nan)
+        sol = solve(jnp.concatenate([main, jnp.where(valid[:, None], targets[task], jnp.nan)]),
+                    jnp.concatenate([starts.first, cs]), jnp.concatenate([starts.first_lam, lam]))
+        head = jax.tree_util.tree_map(lambda x: x[:t], sol)
+        best = head if first is True else jax.tree_util.tree_map(
+            lambda a, b: jnp.where(first, a, b), head, best)
+        return pending, _merge(best, jax.tree_util.tree_map(lambda x: x[t:], sol), task, valid)
+
+    if capacity == t and per_task == kinds:  # one pass holds every start
+        return one_pass(starts.others, None, True)[1]
+    shapes = jax.eval_shape(solve, targets, starts.first, starts.first_lam)
+    best = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    _, _, best = jax.lax.while_loop(
+        lambda st: (st[0] == 0) | jnp.any(st[1]),
+        lambda st: (st[0] + 1, *one_pass(st[1], st[2], st[0] == 0)),
+        (jnp.asarray(0), starts.others, best))
+    return best
+
+
+def _merge(best: Solution, other: Solution, task, valid) -> Solution:
+    """best (T tasks) with every task's lowest-eta converged answer among `other`'s lanes
+    (lane i belongs to task[i] where valid[i]) that beats it; ties go to the first lane."""
+    lanes = other.eta.shape[0]
+    ok = valid & (other.status == Status.CONVERGED)
+    key = jnp.where(ok, other.eta, jnp.inf)
+    current = jnp.where(best.status == Status.CONVERGED, best.eta, jnp.inf)
+    lowest = current.at[task].min(key)
+    win = ok & (key < current[task]) & (key == lowest[task])
+    pick = jnp.full(current.shape, lanes).at[task].min(jnp.where(win, jnp.arange(lanes), lanes))
+    take, pick = pick < lanes, jnp.minimum(pick, lanes - 1)
+    return jax.tree_util.tree_map(
+        lambda b, o: jnp.where(take.reshape(-1, *(1,) * (b.ndim - 1)), o[pick], b), best, other)
+
+
+def secondary_capacity(tasks: int, share: float = DEFAULT_SHARE) -> int | None:
+    """Tasks whose other families' starts join the first pass: all of them for small
+    batches, else a `share` of the tasks (about twice the share of the workspace in mixed
+    cells, `training.lookup_arrays`), LANES_PER_TASK lanes each, in whole blocks."""
+    if tasks * CORNERS <= BLOCK:
+        return None
+    per_block = BLOCK // LANES_PER_TASK
+    return max(per_block, math.ceil(tasks * share / per_block) * per_block)
+
+
+@jax.jit(static_argnames=("n_candidates", "options", "share"))
+def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
+    """The default method's solve (jitted; `share`: see `secondary_capacity`)."""
+    if "lookup" in rays:
+        kernel = direction_kernel(arm, options)
+        return best_over_candidates(
+            lambda t, cs0, lam0: sweep_batch(kernel, t, cs0, lam0, FIRST_PASS, SWEEP_SHARE, BLOCK),
+            targets, _lookup(arm, rays, targets, n_candidates),
+            secondary_capacity(targets.shape[0], share))
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,
                            rays["extra_targets"], rays["extra_q"])
     return solve_candidates(arm, targets, q0, lam0, options)
@@ -102,27 +338,62 @@ def coin_solve(table: TrainingTable, targets, *, method: str = "coin",
         return paper_batch(table.arm, table.device["paper_fit"], targets,
                             dataclasses.replace(options, inertia_correction=False))
     return coin_batch(table.arm, ray_arrays(table), targets,
-                      candidate_count(table, n_candidates), options)
+                      candidate_count(table, n_candidates), options, secondary_share(table))
 
 
 def ray_arrays(table: TrainingTable) -> dict:
-    return {k: table.device[k] for k in ("fits", "directions", "extra_targets", "extra_q")}
+    """The device arrays the default method reads: the lookup cells where the table has
+    them, else the ray fits; and the extra samples."""
+    device = table.device
+    keys = ("lookup",) if device["lookup"] is not None else ("fits", "directions")
+    return {k: device[k] for k in (*keys, "extra_targets", "extra_q")}
+
+
+def secondary_share(table: TrainingTable) -> float:
+    """The share of tasks given lanes for other starts in the first pass: a power of two
+    (few compiled variants) at least SHARE_MARGIN times the workspace share of the table's
+    mixed cells (more tasks than that in one batch take another pass)."""
+    lookup = table.device["lookup"]
+    mixed = 0.0 if lookup is None else table.device["mixed_share"]
+    return float(2.0 ** np.ceil(np.log2(min(1.0, max(SHARE_MARGIN * mixed, 2 ** -8)))))
 
 
 def candidate_count(table: TrainingTable, n_candidates: int) -> int:
-    """The rays tried per target: n_candidates, at most the table's 2D rays (and mirrors)."""
+    """The starts tried per target: n_candidates, at most the table's 2D rays (and mirrors),
+    or with the lookup the corners of a cell."""
     if n_candidates < 1:
         raise ValueError(f"n_candidates: expected >= 1, got {n_candidates}")
+    if table.device["lookup"] is not None:
+        return min(n_candidates, CORNERS)
     return min(n_candidates, 2 * len(table.directions))
 
 
-def candidate_starts(table: TrainingTable, targets, n_candidates: int = DEFAULT_CANDIDATES):
+@jax.jit(static_argnames=("n_candidates",))
+def _lookup_angles(arm, rays, targets, n_candidates):
+    cs0, lam0, used = lookup_starts(arm, rays, targets, n_candidates)
+    q0 = jnp.arctan2(cs0[..., arm.n:], cs0[..., :arm.n])
+    return q0, lam0, used
+
+
+def candidate_starts(table: TrainingTable, targets, n_candidates: int = DEFAULT_CANDIDATES,
+                     with_used: bool = False):
     """The default method's warm starts for targets (T, 2): q0 (T, C, n), lam0 (T, C, 2)
-    (what `coin_solve` starts Newton from; peers in the benchmark start from them too)."""
+    (what `coin_solve` starts Newton from; peers in the benchmark start from them too).
+    With the lookup the starts a target does not use repeat its first start, so that
+    `solve_candidates` from them gives `coin_solve`'s answers; `with_used` also returns the
+    (T, C) mask of the starts used."""
     rays = ray_arrays(table)
-    return warm_starts(table.arm, rays["fits"], rays["directions"], check_targets(targets),
-                       candidate_count(table, n_candidates), rays["extra_targets"],
-                       rays["extra_q"])
+    targets = check_targets(targets)
+    count = candidate_count(table, n_candidates)
+    if "lookup" in rays:
+        q0, lam0, used = _lookup_angles(table.arm, rays, targets, count)
+        q0 = jnp.where(used[..., None], q0, q0[:, :1])
+        lam0 = jnp.where(used[..., None], lam0, lam0[:, :1])
+    else:
+        q0, lam0 = warm_starts(table.arm, rays["fits"], rays["directions"], targets, count,
+                               rays["extra_targets"], rays["extra_q"])
+        used = jnp.ones(q0.shape[:2], bool)
+    return (q0, lam0, used) if with_used else (q0, lam0)
 
 
 def solve_with_fallback(table: TrainingTable, targets, *, method: str = "coin",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core.batching import chunked
 from ..core.interior import uniform_in_limits
@@ -86,7 +87,14 @@ def solve_candidates(arm: PlanarArm, targets, q0, lam0, options: SolverOptions) 
 
 
 def check_targets(targets):
-    targets = jnp.asarray(targets, dtype=jnp.result_type(float))
+    """Targets as an array (T, 2) of JAX's default float: host data stays a NumPy array (a
+    jitted call takes it directly; `jnp.asarray` would cost more than a small solve), JAX
+    arrays and tracers stay JAX arrays."""
+    dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
+    if isinstance(targets, jax.Array):
+        targets = targets.astype(dtype) if targets.dtype != dtype else targets
+    else:
+        targets = np.asarray(targets, dtype=dtype)
     if targets.ndim != 2 or targets.shape[1] != 2:
         raise ValueError(f"targets: expected shape (T, 2), got {targets.shape}")
     return targets

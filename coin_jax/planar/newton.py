@@ -11,19 +11,19 @@ Failures are data (`Status`), never exceptions: the functions are safe under jit
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from ..core.angles import wrap_angle
 from ..core.batching import Kernel, solve_batch
 from ..core.solution import Solution, SolverOptions, all_finite, classify
 from .arm import PlanarArm
 from .moment import moment_coefficients
 from .limits import limited_kernel
 from .problem import (CURVATURE_FLOOR, kkt_inertia_is_correct, lagrangian_derivatives,
-                      moment_scale, reduced_hessian_is_pd, target_reachable)
+                      moment_scale, reduced_hessian_is_pd_at, target_reachable)
 
 
 class _State(NamedTuple):
@@ -53,10 +53,14 @@ def _evaluate(arm, target, c, s, lam):
 
 
 def _init(arm, target, q0, lam0) -> _State:
-    c, s = jnp.cos(q0), jnp.sin(q0)
+    return _init_directions(arm, target, jnp.concatenate([jnp.cos(q0), jnp.sin(q0)]), lam0)
+
+
+def _init_directions(arm, target, cs0, lam0) -> _State:
+    """The loop state from a start given as link directions cs0 = [cos q0, sin q0] (2n,)."""
+    c, s = cs0[:arm.n], cs0[arm.n:]
     grad, d, h, res = _evaluate(arm, target, c, s, lam0)
-    finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)) & jnp.all(jnp.isfinite(lam0))
-    active = target_reachable(arm, target) & finite
+    active = target_reachable(arm, target) & all_finite(target, cs0, lam0)
     return _State(c, s, lam0, grad, d, h, res, jnp.asarray(0), jnp.asarray(False), active)
 
 
@@ -109,11 +113,13 @@ def _iterate(arm, target, state: _State, options: SolverOptions, cap: int) -> _S
 
 
 def _finish(arm, target, q0, lam0, state: _State, options: SolverOptions) -> Solution:
-    q = wrap_angle(jnp.arctan2(state.s, state.c))
+    q = jnp.arctan2(state.s, state.c)
+    q = jnp.where(q >= jnp.pi, q - 2 * jnp.pi, q)  # wrap_angle's [-pi, pi), without a modulo
     status = classify(all_finite(target, q0, lam0), target_reachable(arm, target),
                       jnp.isfinite(state.res) & jnp.all(jnp.isfinite(state.c))
                       & jnp.all(jnp.isfinite(state.s)), state.singular,
-                      state.res <= options.tol, reduced_hessian_is_pd(arm, q, state.lam))
+                      state.res <= options.tol,
+                      reduced_hessian_is_pd_at(arm, state.c, state.s, state.lam))
     eta = jnp.sum(moment_coefficients(arm) * state.c)  # eq 6
     return Solution(q, state.lam, eta, status, state.it, state.res)
 
@@ -130,6 +136,19 @@ def kernel(arm: PlanarArm, options: SolverOptions = SolverOptions()) -> Kernel:
                   options.max_iter)
 
 
+def direction_kernel(arm: PlanarArm, options: SolverOptions = SolverOptions()) -> Kernel:
+    """`kernel` for an arm without limits whose starts are link directions [cos q0, sin q0]
+    (2n,) instead of angles: a warm start built as directions (`coin`'s lookup) costs no
+    sin/cos. Same iterations and results as `kernel` from q0 = atan2(sin q0, cos q0)."""
+    if arm.has_limits:
+        raise ValueError("direction_kernel: the arm has joint limits (use `kernel`)")
+    return Kernel(lambda t, cs0, lam0: _init_directions(arm, t, cs0, lam0),
+                  lambda st, cap: _running(st, options, cap),
+                  lambda t, st, cap: _iterate(arm, t, st, options, cap),
+                  lambda t, cs0, lam0, st: _finish(arm, t, cs0, lam0, st, options),
+                  options.max_iter)
+
+
 def newton_solve(arm: PlanarArm, target, q0, lam0, options: SolverOptions = SolverOptions()):
     """Solve one task from the start (q0, lam0). vmap it for batches of tasks or arms;
     for large batches of tasks `newton_solve_batch` avoids waiting on the slowest lane."""
@@ -143,3 +162,45 @@ def newton_solve_batch(arm: PlanarArm, targets, q0, lam0,
     the same per-task results, but without running every task to the slowest one
     (`core.batching.solve_batch`: a capped first pass, then only the unfinished lanes)."""
     return solve_batch(kernel(arm, options), targets, q0, lam0, first_pass, tail_fraction, block)
+
+
+def sweep_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 2,
+                sweep_share: float = 1 / 4, block: int = 1024):
+    """`vmap(kernel.solve)` over tasks (B, d), starts (B, n), (B, m), with the same per-task
+    results, without running every task to the slowest one, and with one instantiation of
+    the Newton loop (it compiles in about 60 % of the time of `core.batching.solve_batch`).
+
+    Sweeps of S = sweep_share * B lanes, in blocks of `block` lanes (each block stops at its
+    own slowest lane): first the lanes in order, S at a time, each at most `first_pass`
+    iterations; then the lanes left unfinished, compacted (S at a time), to max_iter. A
+    batch of at most one block is plain `vmap(kernel.solve)`. Jittable."""
+    batch = targets.shape[0]
+    if batch <= block:
+        return jax.vmap(kernel.solve)(targets, q0, lam0)
+    size = min(math.ceil(batch * sweep_share / block), math.ceil(batch / block)) * block
+    fresh = math.ceil(batch / size)  # sweeps over the lanes in order
+    unfinished = jax.vmap(kernel.running, (0, None))
+
+    def blocks(t, st, cap):
+        split = lambda x: x.reshape(-1, block, *x.shape[1:])  # noqa: E731
+        out = jax.lax.map(lambda a: jax.vmap(kernel.iterate, (0, 0, None))(*a),
+                          (split(t), jax.tree_util.tree_map(split, st), cap))
+        return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
+
+    def sweep(carry):
+        state, r, _ = carry
+        idx = jax.lax.cond(
+            r < fresh, lambda: jnp.minimum(r * size + jnp.arange(size), batch),
+            lambda: jnp.nonzero(unfinished(state, kernel.max_iter), size=size,
+                                fill_value=batch)[0])
+        sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), state)
+        sub = sub._replace(active=sub.active & (idx < batch))  # fill lanes stay idle
+        cap = jnp.full(size // block, jnp.where(r < fresh, first_pass, kernel.max_iter))
+        sub = blocks(targets.at[idx].get(mode="clip"), sub, cap)
+        state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), state, sub)
+        return state, r + 1, (r + 1 < fresh) | jnp.any(unfinished(state, kernel.max_iter))
+
+    state = jax.vmap(kernel.init)(targets, q0, lam0)
+    state, _, _ = jax.lax.while_loop(lambda c: c[2], sweep,
+                                     (state, jnp.asarray(0), jnp.asarray(True)))
+    return jax.vmap(kernel.finish)(targets, q0, lam0, state)

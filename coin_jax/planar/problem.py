@@ -82,8 +82,13 @@ def reduced_hessian_is_pd(arm: PlanarArm, q, lam):
     eigenvalues as d has negative entries (at most m = 2). O(n), no eigensolver; the audit
     module checks it against an explicit Z^T H Z.
     """
-    _, d = lagrangian_derivatives(arm, jnp.cos(q), jnp.sin(q), lam)
-    jx, jy = -arm.link_lengths * jnp.sin(q), arm.link_lengths * jnp.cos(q)
+    return reduced_hessian_is_pd_at(arm, jnp.cos(q), jnp.sin(q), lam)
+
+
+def reduced_hessian_is_pd_at(arm: PlanarArm, cos_q, sin_q, lam):
+    """`reduced_hessian_is_pd` from the link directions (cos q, sin q): no sin/cos."""
+    _, d = lagrangian_derivatives(arm, cos_q, sin_q, lam)
+    jx, jy = -arm.link_lengths * sin_q, arm.link_lengths * cos_q
     sxx, sxy, syy = (jnp.sum(u * v / d, -1) for u, v in ((jx, jx), (jx, jy), (jy, jy)))
     return kkt_inertia_is_correct(d, sxx, sxy, syy) & jnp.all(d != 0, -1)
 

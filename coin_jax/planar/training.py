@@ -5,9 +5,16 @@ the global optimum is found by multistart. Three facts shape the fit (docs/desig
 the horizontal rays (a = 0, pi) the problem is mirror-symmetric (q -> -q, lam_2 -> -lam_2),
 so one branch is kept by continuation; the global optimum changes family at isolated radii,
 where sigma = [q, lam] jumps (`core.fits`); and one ray is not enough far from it, so by
-default rays a = 0, 30, ..., 180 deg are trained (the mirror image of ray a serves -a).
+default rays a = 0, 7.5, ..., 180 deg are trained (the mirror image of ray a serves -a).
 The paper's fit is one degree-10 polynomial through the x-axis samples (eq 19); the default
 fit has one polynomial per jump-free segment of every ray.
+
+The multistart is followed by a neighbour exchange: every sample tries the optima of its
+neighbours on the (ray, radius) grid as Newton starts and keeps a lower minimum, so a sample
+whose seeds all missed the global family inherits it from a neighbour (few seeds suffice).
+For an arm without limits the online solve reads the samples themselves, not the fits: the
+`lookup` cells between two neighbouring rays and radii (their corners' postures as link
+directions, multipliers and family labels), interpolated at query time (`coin`).
 """
 
 from __future__ import annotations
@@ -23,12 +30,19 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from ..core.fits import PolyFit, fit_piecewise, fit_segments, stack_fits
-from ..core.solution import Status
+from ..core.solution import MULTISTART_OPTIONS, SolverOptions, Status
 from ..core.table_file import load_table, register, save_table
 from .arm import Base, PlanarArm
-from .multistart import multistart_solve
+from .multistart import multistart_solve, solve_candidates
+from .problem import moment_scale
 
 FIT_MODES = ("piecewise", "paper")
+FAMILY_TOL = 0.3        # rad: two neighbouring samples (turned onto one ray) of one family
+                        # differ by less in every link (measured: within a family <= 0.27 on
+                        # 25 x 128 grids of planar4/7; a change of family moves links >= 0.8)
+EXCHANGE_PASSES = 64    # most rounds of the neighbour exchange (each one re-solves only the
+                        # samples next to a change)
+EXCHANGE_CHUNK = 256    # samples per jitted call of the exchange (one compiled shape)
 
 
 @register(PlanarArm, Base)
@@ -73,12 +87,17 @@ class TrainingTable:
     def device(self) -> dict:
         """The arrays the online solve reads, converted once per table (not per call); built
         eagerly even when first asked for inside a traced function, so no tracer is cached."""
+        lookup = lookup_arrays(self)
         with jax.ensure_compile_time_eval():
             return {"fits": PolyFit(*(jnp.asarray(a) for a in self.fits)),
                     "paper_fit": PolyFit(*(jnp.asarray(a) for a in self.paper_fit)),
                     "directions": jnp.asarray(self.directions),
                     "extra_targets": jnp.asarray(self.extra_targets),
-                    "extra_q": jnp.asarray(self.extra_q)}
+                    "extra_q": jnp.asarray(self.extra_q),
+                    "extra_lam": jnp.asarray(self.extra_lam),
+                    "lookup": None if lookup is None else
+                    {k: jnp.asarray(v) for k, v in lookup.items()},
+                    "mixed_share": None if lookup is None else mixed_share(lookup, self.radii)}
 
     def axis_fit(self, mode: str = "piecewise") -> PolyFit:
         """The x-axis fit sigma(R) = [q*(R), lam*(R)] that the paper rotates: ray 0 of the
@@ -169,11 +188,15 @@ def training_directions(n_rays: int) -> np.ndarray:
     return np.linspace(0.0, np.pi, n_rays) if n_rays > 1 else np.zeros(1)
 
 
-def train(arm: PlanarArm, *, n_samples: int = 200, n_seeds: int = 1024, degree: int = 10,
-          seed: int = 0, progress: bool = False, n_rays: int = 7,
+def train(arm: PlanarArm, *, n_samples: int = 128, n_seeds: int = 128, degree: int = 10,
+          seed: int = 0, progress: bool = False, n_rays: int = 25,
           global_search=multistart_solve) -> TrainingTable:
     """Globally solve targets along `n_rays` rays over [0, pi] and fit sigma(R) (eq 19).
 
+    Every sample starts from n_seeds multistart seeds, then the neighbour exchange
+    (`exchange_neighbours`) repairs the samples whose seeds all missed the global family.
+    The defaults (25 rays 7.5 deg apart, 128 radii, 128 seeds) are the sweep's choice
+    (docs/benchmarks.md): one start per target is then global outside the few mixed cells.
     n_rays = 1 is the paper's single x-axis. Within the arm's joint limits where it has
     them: the mirror branch is then used only where the limits are mirror-symmetric, and
     samples the limits forbid stay empty. `global_search` is the multistart (the signature of
@@ -191,12 +214,16 @@ def train(arm: PlanarArm, *, n_samples: int = 200, n_seeds: int = 1024, degree: 
     radii = training_radii(arm, n_samples)
     directions = training_directions(n_rays)
     targets = (radii[None, :, None] * np.stack([np.cos(directions), np.sin(directions)], -1)
-               [:, None, :]).reshape(-1, 2)
-    sol = global_search(arm, targets, n_seeds=n_seeds, seed=seed, progress=progress)
+               [:, None, :])
+    sol = global_search(arm, targets.reshape(-1, 2), n_seeds=n_seeds, seed=seed,
+                        progress=progress)
     shape = (n_rays, n_samples)
     found = (np.asarray(sol.status) == Status.CONVERGED).reshape(shape)
     nan = lambda a: np.where(found[..., None], np.asarray(a).reshape(*shape, -1), np.nan)  # noqa: E731
     q, lam = nan(sol.q), nan(sol.lam)
+    eta = np.where(found, np.asarray(sol.eta).reshape(shape), np.nan)
+    q, lam, eta = exchange_neighbours(arm, targets, directions, q, lam, eta)
+    found = np.isfinite(eta)
     jumps = np.zeros(shape, bool)
     rays = []
     for d, angle in enumerate(directions):
@@ -216,6 +243,157 @@ def train(arm: PlanarArm, *, n_samples: int = 200, n_seeds: int = 1024, degree: 
         rays.append(fit)
         if d == 0:
             paper = fit_segments(radii[ok], sigma, [np.arange(len(ok))], degree)
-    eta = np.where(found, np.asarray(sol.eta).reshape(shape), np.nan)
     return TrainingTable(arm, directions, radii, q, lam, eta, jumps, stack_fits(rays), paper,
                          degree, n_seeds)
+
+
+def _turn(q, angle):
+    """Postures (..., n) turned by `angle` (..., 1): every link rotated (eq 12-14)."""
+    return q + angle
+
+
+def neighbour_starts(q, directions):
+    """Starts for every sample of q (D, S, n) from its four neighbours, (D, S, 4, n): the
+    samples before and after it on its ray, and the same radius on the rays on either side,
+    turned onto its ray. Beyond ray 0 and the last ray (0 and pi) lie the mirror images of
+    their neighbours (ray a mirrored is ray -a with posture -q). NaN where there is none."""
+    d = len(directions)
+    a = np.asarray(directions)[:, None, None]
+    pad = np.full_like(q[:, :1], np.nan)
+    before = np.concatenate([pad, q[:, :-1]], 1)
+    after = np.concatenate([q[:, 1:], pad], 1)
+    lo, hi = (1, d - 2) if d > 1 else (0, 0)
+    left = np.concatenate([_turn(-q[lo:lo + 1], a[:1] + a[lo:lo + 1]),
+                           _turn(q[:-1], a[1:] - a[:-1])], 0)
+    right = np.concatenate([_turn(q[1:], a[:-1] - a[1:]),
+                            _turn(-q[hi:hi + 1], a[-1:] + a[hi:hi + 1])], 0)
+    return np.stack([before, after, left, right], 2)
+
+
+def exchange_neighbours(arm: PlanarArm, targets, directions, q, lam, eta,
+                        options: SolverOptions = MULTISTART_OPTIONS):
+    """Repair the samples whose multistart missed the global family: every sample tries its
+    neighbours' optima (`neighbour_starts`) by Newton and keeps a lower converged minimum;
+    the samples next to a change try again, until nothing changes. targets (D, S, 2), q
+    (D, S, n), lam (D, S, 2), eta (D, S) with NaN where no minimum was found; returns the
+    new (q, lam, eta)."""
+    q, lam, eta = q.copy(), lam.copy(), eta.copy()
+    shape = eta.shape
+    flat_targets = np.asarray(targets, float).reshape(-1, 2)
+    margin = 1e-9 * float(moment_scale(arm))
+    todo = np.ones(shape, bool)
+    for _ in range(EXCHANGE_PASSES):
+        index = np.flatnonzero(todo)
+        if not index.size:
+            break
+        starts = neighbour_starts(q, directions).reshape(-1, 4, arm.n)[index]
+        sol = _solve_in_chunks(arm, flat_targets[index], starts, options)
+        old = eta.reshape(-1)[index]
+        better = (sol.status == Status.CONVERGED) & ~(sol.eta >= old - margin)
+        changed = np.zeros(shape, bool)
+        changed.reshape(-1)[index[better]] = True
+        q.reshape(-1, arm.n)[index[better]] = sol.q[better]
+        lam.reshape(-1, 2)[index[better]] = sol.lam[better]
+        eta.reshape(-1)[index[better]] = sol.eta[better]
+        todo = np.zeros(shape, bool)  # the neighbours of a changed sample (rays 0, pi: wrap)
+        todo[:, 1:] |= changed[:, :-1]
+        todo[:, :-1] |= changed[:, 1:]
+        todo[1:] |= changed[:-1]
+        todo[:-1] |= changed[1:]
+        todo[0] |= changed[min(1, shape[0] - 1)]
+        todo[-1] |= changed[max(shape[0] - 2, 0)]
+    return q, lam, eta
+
+
+@jax.jit(static_argnames=("options",))
+def _polish(arm, targets, starts, options):
+    return solve_candidates(arm, targets, starts, None, options)
+
+
+def _solve_in_chunks(arm, targets, starts, options):
+    """`solve_candidates` over (T, 2), (T, C, n) in chunks of EXCHANGE_CHUNK tasks (the last
+    one padded), so that every call has one compiled shape; NumPy results."""
+    count = len(targets)
+    pad = (-count) % EXCHANGE_CHUNK
+    targets = np.concatenate([targets, np.repeat(targets[:1], pad, 0)])
+    starts = np.concatenate([starts, np.repeat(starts[:1], pad, 0)])
+    parts = [_polish(arm, targets[i:i + EXCHANGE_CHUNK], starts[i:i + EXCHANGE_CHUNK], options)
+             for i in range(0, len(targets), EXCHANGE_CHUNK)]
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:count],
+                                  *parts)
+
+
+def _fill_along_rays(q, lam):
+    """NaN samples (no minimum found) take the nearest found sample of their ray."""
+    q, lam = q.copy(), lam.copy()
+    for d in range(q.shape[0]):
+        ok = np.flatnonzero(np.all(np.isfinite(q[d]), -1))
+        if ok.size and ok.size < q.shape[1]:
+            near = ok[np.argmin(np.abs(np.arange(q.shape[1])[:, None] - ok[None]), 1)]
+            q[d], lam[d] = q[d, near], lam[d, near]
+    return q, lam
+
+
+def _mirror_towards(q, lam, reference):
+    """Per sample, q or its mirror image (-q, lambda_2 -> -lambda_2), whichever is nearer the
+    reference posture (on the horizontal rays both are global optima, docs/design.md fact 1)."""
+    direct = np.max(np.abs(wrap_angle(q - reference)), -1)
+    mirrored = np.max(np.abs(wrap_angle(-q - reference)), -1)
+    flip = mirrored < direct
+    q = np.where(flip[:, None], -q, q)
+    lam = np.where(flip[:, None], lam * np.array([1.0, -1.0]), lam)
+    return q, lam
+
+
+def mixed_share(lookup: dict, radii) -> float:
+    """The share of the workspace area (of targets uniform over it) in cells whose corners
+    belong to more than one family: those targets get more than one start."""
+    family = lookup["cells"][..., -2]
+    mixed = ~np.all(family == family[..., :1], -1)
+    area = (radii[1:] ** 2 - radii[:-1] ** 2)[None, :] * np.ones(mixed.shape[0])[:, None]
+    return float(np.sum(area * mixed) / np.sum(area))
+
+
+def lookup_arrays(table: TrainingTable) -> dict | None:
+    """The online warm start's cells for an arm without limits, or None (an arm with limits,
+    fewer than two rays or rays not evenly spaced over [0, pi]: `coin` then rotates the ray
+    fits).
+
+    Cell (k, j) lies between rays k, k+1 and radii j, j+1; its corners are the samples
+    (k, j), (k, j+1), (k+1, j), (k+1, j+1), turned onto ray k, each stored as [cos q (n),
+    sin q (n), lambda (2), family, representative]: corners whose postures differ by less
+    than FAMILY_TOL in every link share a family label, and the first corner of each family
+    is its representative. Also the grid: [first radius, radius step, ray step], and the
+    rays' (cos a, sin a).
+    """
+    d, s, _ = table.q.shape
+    if table.arm.has_limits or d < 2 or s < 2 or \
+            not np.allclose(table.directions, training_directions(d), atol=1e-12) or \
+            not np.allclose(np.diff(table.radii), table.radii[1] - table.radii[0], rtol=1e-9):
+        return None
+    step = np.pi / (d - 1)
+    q, lam = _fill_along_rays(table.q, table.lam)
+    if not np.all(np.isfinite(q)):
+        return None
+    # rays 0 and pi: the mirror branch continuous with the next ray
+    q, lam = q.copy(), lam.copy()
+    q[0], lam[0] = _mirror_towards(q[0], lam[0], q[1] - step)
+    q[-1], lam[-1] = _mirror_towards(q[-1], lam[-1], q[-2] + step)
+    corners_q = np.stack([q[:-1, :-1], q[:-1, 1:], q[1:, :-1] - step, q[1:, 1:] - step], 2)
+    corners_lam = np.stack([lam[:-1, :-1], lam[:-1, 1:], lam[1:, :-1], lam[1:, 1:]], 2)
+    family = np.zeros(corners_q.shape[:3])
+    representative = np.zeros(corners_q.shape[:3], bool)
+    representative[..., 0] = True
+    for c in range(1, 4):
+        label = np.full(corners_q.shape[:2], np.nan)
+        for p in range(c - 1, -1, -1):  # the first representative within FAMILY_TOL
+            near = representative[..., p] & (np.max(np.abs(wrap_angle(
+                corners_q[..., c, :] - corners_q[..., p, :])), -1) < FAMILY_TOL)
+            label = np.where(near, family[..., p], label)
+        representative[..., c] = np.isnan(label)
+        family[..., c] = np.where(np.isnan(label), c, label)
+    cells = np.concatenate([np.cos(corners_q), np.sin(corners_q), corners_lam,
+                            family[..., None], representative[..., None]], -1)
+    grid = np.array([table.radii[0], table.radii[1] - table.radii[0], step])
+    return {"cells": cells, "grid": grid,
+            "ray_cs": np.stack([np.cos(table.directions), np.sin(table.directions)], -1)}

@@ -15,30 +15,43 @@ from coin_jax.cli.peers import peer_solve
 ETA_TOL = 1e-7  # kg m: a peer and coin_jax at the same optimum agree on eta this closely
 Q_TOL = 1e-4    # rad: ... and on every (wrapped) link angle
 
-TINY = BenchConfig(train_samples=16, train_seeds=64, batches=(1, 100), circle_tasks=3,
-                   random_tasks=2, multistart_tasks=2, multistart_starts=4, reference_seeds=128,
-                   repeats=1, single_repeats=2, spatial_samples=6, spatial_seeds=8,
-                   spatial_grid=(3, 4), spatial_tasks=8, spatial_reference_tasks=2)
+TINY = BenchConfig(train_samples=64, train_seeds=64, batches=(1, 100), batch_graded=16,
+                   circle_tasks=5, random_tasks=5, multistart_tasks=2, multistart_starts=8,
+                   reference_seeds=256, repeats=1, latency_repeats=1, processes=2,
+                   float32_batch=100, spatial_samples=6, spatial_seeds=8, spatial_grid=(3, 4),
+                   spatial_tasks=8, spatial_reference_tasks=2)
 
 
 @pytest.mark.slow
-def test_bench_writes_every_key(tmp_path):
-    result = run_bench(TINY, progress=False)
-    result = json.loads(json.dumps(result))  # JSON-ready
-    assert {"date", "machine", "versions", "planar4", "training", "spatial11"} <= result.keys()
+def test_bench_figures_are_complete_and_graded(tmp_path):
+    result = json.loads(json.dumps(run_bench(TINY, progress=False)))  # JSON-ready
+    assert {"date", "machine", "versions", "planar4", "training", "spatial11",
+            "load_average_1min"} <= result.keys()
     p4 = result["planar4"]
     assert p4["coin_us_per_task"].keys() == {"1", "100", "10000", "100000"}
     assert p4["coin_us_per_task"]["10000"] is None and p4["coin_us_per_task_reason"]["10000"]
-    for key in ("single_task_us", "compile_s", "global_rate"):
-        assert p4[key] is not None
-    assert {"median", "max"} <= p4["iterations"].keys()
-    for peer in ("slsqp_warm", "slsqp_multistart100", "ipopt_warm"):
-        assert {"ms_per_task", "global_rate"} <= p4["peers"][peer].keys()
-        assert f"vs_{peer}" in p4["speedup"]
-    assert {"samples", "seeds", "seconds"} <= result["training"].keys()
+    for key in ("single_task_us", "single_task_api_us", "compile_s"):
+        assert p4[key] > 0
+    # the graded tasks and the timed batch (a sample of its own tasks) reach the reference
+    assert p4["global_rate"] == 1.0 and p4["batch"]["global_rate_graded_sample"] == 1.0
+    assert p4["batch"]["converged_share"] == 1.0 and p4["tasks"]["batch_graded"] == 16
+    assert 1.0 <= p4["starts_per_task"] < 2.0
+    for peer in ("slsqp_warm", "ipopt_warm", "slsqp_multistart100"):
+        figures = p4["peers"][peer]
+        assert figures["latency_ms"] > 0 and figures["tasks_per_s"] > 0
+        assert p4["speedup"][f"latency_vs_{peer}"] > 0
+        assert p4["speedup"][f"throughput_vs_{peer}"] > 0
+    for peer in ("slsqp_warm", "ipopt_warm"):  # from coin_jax's warm starts: the same optima
+        assert p4["peers"][peer]["global_rate"] == 1.0
+        assert p4["peers"][peer]["pool_global_rate"] == 1.0
+    assert set(p4["latency_us"]) >= {"coin_jax_jitted", "coin_jax_api", "slsqp_warm"}
+    assert p4["float32"]["converged_share"] == 1.0 and p4["float32"]["global_rate"] == 1.0
+    assert {"samples", "seeds", "seconds", "first_call_seconds"} <= result["training"].keys()
     spatial = result["spatial11"]
     assert spatial["coin_us_per_task"] > 0 and 0.0 <= spatial["global_rate"] <= 1.0
-    assert "one jitted task" in format_table(result)
+    table = format_table(result)
+    for row in ("one jitted task", "compile", "slsqp_warm", "float32", "load average"):
+        assert row in table
 
 
 def test_bench_subcommand_registers():

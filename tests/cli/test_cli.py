@@ -203,15 +203,16 @@ def test_solve_method_multistart_reaches_at_least_coins_optimum(tmp_path, table_
 
 
 def test_update_table_remembers_the_fallbacks_answers(tmp_path, planar4_table, capsys):
-    """A table whose fits are useless (every warm start the stretched arm: singular) needs the
-    fallback on every target; `solve --update-table` stores what it found in the file, and the
+    """A table whose fits and samples are useless (every warm start the stretched arm:
+    singular) needs the fallback on every target; `solve --update-table` stores what it found in the file, and the
     same query then needs no fallback (its extra samples warm-start it)."""
     import dataclasses
 
     from coin_jax import PolyFit, TrainingTable
     fits = planar4_table.fits
     useless = dataclasses.replace(planar4_table, fits=PolyFit(
-        fits.breaks, fits.center, fits.halfwidth, np.zeros_like(fits.coeffs), fits.residual))
+        fits.breaks, fits.center, fits.halfwidth, np.zeros_like(fits.coeffs), fits.residual),
+        q=np.zeros_like(planar4_table.q))  # the lookup reads the samples themselves
     path = tmp_path / "useless.npz"
     useless.save(path)
     tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n-0.4,1.1\n0.6,-0.7\n")

@@ -1,11 +1,16 @@
-"""Newton alone, before/after the batching levers (docs/design.md), on COIN's own starts.
+"""Newton alone, by batch driver (docs/design.md, fact 7), on the default method's own starts.
 
-python bench/newton_batching.py [TASKS]: times, on the planar4 preset and TASKS random reachable
-targets (default 100,000) x the candidates of `coin_solve`, the plain `vmap(newton_solve)` and
-`newton_solve_batch` (capped first pass, compacted tail, cache-sized blocks); wall and process
-CPU time (the CPU time is steadier on a shared machine), and checks both give the same statuses.
+python bench/newton_batching.py [TASKS]: on the planar4 preset and TASKS random reachable
+targets (default 100,000), from every target's first lookup start (`coin.lookup_starts`), times
+the plain `vmap` of the Newton loop, `core.batching.solve_batch` (a capped first pass, then the
+unfinished lanes compacted; as `newton_solve_batch`) and `newton.sweep_batch` (sweeps of a
+quarter of the lanes capped at `first_pass` iterations, then the stragglers compacted; what
+`coin_solve` uses), each with its compile time; wall and process CPU time (the CPU time is
+steadier on a shared machine, but counts both cores), medians of repeats, and checks that
+every driver gives the same statuses and iterations.
 """
 
+import os
 import statistics
 import sys
 import time
@@ -14,8 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from coin_jax.planar import (SolverOptions, candidate_starts, multiplier_estimate, newton_solve,
-                             newton_solve_batch, preset, random_targets, train)
+from coin_jax.core.batching import solve_batch
+from coin_jax.planar import SolverOptions, preset, random_targets, train
+from coin_jax.planar.coin import lookup_starts, ray_arrays
+from coin_jax.planar.newton import direction_kernel, sweep_batch
 
 
 def timed(fn, *args, repeats=5):
@@ -34,21 +41,27 @@ if __name__ == "__main__":
     n_tasks = int(sys.argv[1]) if len(sys.argv) > 1 else 100_000
     arm = preset("planar4")
     table = train(arm)
-    targets = random_targets(arm, n_tasks, seed=2)
-    q0 = candidate_starts(table, targets)[0]
-    lanes = q0.shape[0] * q0.shape[1]
-    args = (arm, jnp.repeat(jnp.asarray(targets), q0.shape[1], 0), q0.reshape(lanes, arm.n),
-            multiplier_estimate(arm, q0).reshape(lanes, 2), SolverOptions())
-    solvers = {"vmap(newton_solve)": jax.vmap(newton_solve, (None, 0, 0, 0, None)),
-               "newton_solve_batch": newton_solve_batch}
-    statuses = []
+    targets = jnp.asarray(random_targets(arm, n_tasks, seed=2))
+    cs0, lam0, _ = jax.jit(lambda t: lookup_starts(arm, ray_arrays(table), t))(targets)
+    args = (targets, cs0[:, 0], lam0[:, 0])
+    kernel = direction_kernel(arm, SolverOptions())
+    solvers = {"vmap (plain)": jax.vmap(kernel.solve),
+               "solve_batch 8": lambda t, a, b: solve_batch(kernel, t, a, b, 8, 0.25, 1024),
+               "solve_batch 2": lambda t, a, b: solve_batch(kernel, t, a, b, 2, 1 / 16, 1024),
+               "sweep_batch 2": lambda t, a, b: sweep_batch(kernel, t, a, b, 2, 1 / 4, 1024)}
+    print(f"load average {os.getloadavg()[0]:.2f}; {n_tasks} lanes")
+    results = []
     for name, solver in solvers.items():
-        fn = jax.jit(solver, static_argnums=4)
-        start = time.perf_counter()
+        fn = jax.jit(solver)
+        start = time.process_time()
         fn.lower(*args).compile()
-        compile_s = time.perf_counter() - start
+        compile_s = time.process_time() - start
         wall, cpu = timed(fn, *args)
-        statuses.append(np.asarray(fn(*args).status))
-        print(f"{name:<20} {wall / n_tasks * 1e6:7.3f} us/task wall, {cpu / n_tasks * 1e6:7.3f} "
-              f"us/task CPU, compile {compile_s:.2f} s ({lanes} lanes)")
-    print("same statuses:", bool(np.all(statuses[0] == statuses[1])))
+        results.append(jax.tree_util.tree_map(np.asarray, fn(*args)))
+        print(f"{name:<16} {wall / n_tasks * 1e6:7.3f} us/task wall, {cpu / n_tasks * 1e6:7.3f} "
+              f"us/task CPU, compile {compile_s:.2f} s CPU")
+    it = results[0].iterations
+    print(f"iterations mean {it.mean():.3f}, max {it.max()}; same statuses and iterations:",
+          all(np.array_equal(r.status, results[0].status) and
+              np.array_equal(r.iterations, it) for r in results[1:]))
+    print(f"load average {os.getloadavg()[0]:.2f}")

@@ -38,6 +38,7 @@ import numpy as np
 from ..core.angles import wrap_angle
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import PolyFit, evaluate_fit
+from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions, Status
 from .arm import PlanarArm
 from .multistart import check_targets, multistart_solve, solve_candidates
@@ -102,7 +103,6 @@ class _Cell(NamedTuple):
     k: jax.Array       # (T,) ray cell: between rays k and k + 1
     j: jax.Array       # (T,) radius cell: between samples j and j + 1
     weights: jax.Array  # (T, 4) bilinear weights of the corners
-    near: jax.Array    # (T,) the nearest corner
     cos_turn: jax.Array  # (T,) cos (beta - a_k), beta of the mirror image above the x-axis
     sin_turn: jax.Array  # (T,) sin (beta - a_k)
     sign: jax.Array    # (T,) -1 below the x-axis (the start is the mirror image), else 1
@@ -125,8 +125,7 @@ def _locate(lookup: dict, targets) -> _Cell:
     uy = jnp.where(inside, y / jnp.where(inside, radius, 1.0), 0.0)
     ca, sa = ray_cs[k, 0], ray_cs[k, 1]
     weights = jnp.stack([(1 - f) * (1 - w), f * (1 - w), (1 - f) * w, f * w], -1)
-    near = (f > 0.5).astype(jnp.int32) + 2 * (w > 0.5).astype(jnp.int32)
-    return _Cell(k, j, weights, near, ux * ca + uy * sa, uy * ca - ux * sa, sign)
+    return _Cell(k, j, weights, ux * ca + uy * sa, uy * ca - ux * sa, sign)
 
 
 def _turned(n: int, corner, cos_turn, sin_turn, sign):
@@ -139,28 +138,23 @@ def _turned(n: int, corner, cos_turn, sin_turn, sign):
 
 
 def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
-    """Every target's first start (T, 2n), (T, 2): the blend of a one-family cell, the
-    nearest corner of a mixed one; and which other corners start too (T, 4) (one per other
-    family, at most n_candidates - 1). Written value by value on the gathered cell rows (XLA
-    then emits a few elementwise loops instead of one per array operation)."""
+    """Every target's first start (T, 2n), (T, 2): the blend of a one-family cell's corners,
+    or the first corner of a mixed cell; and which other corners start too (T, 3) (the
+    representatives of the other families, at most n_candidates - 1). Written value by
+    value on the gathered cell rows: XLA then emits a few elementwise loops."""
     cells = lookup["cells"]
-    width = cells.shape[-1]
-    row = cells.reshape(-1, CORNERS * width)[at.k * cells.shape[1] + at.j]  # (T, 4 width)
-    value = lambda c, i: row[:, c * width + i]  # noqa: E731
-    family = [value(c, 2 * n + 2) for c in range(CORNERS)]
-    uniform = (family[1] == family[0]) & (family[2] == family[0]) & (family[3] == family[0])
+    size = 2 * n + 2
+    row = cells.reshape(-1, cells.shape[-1])[at.k * cells.shape[1] + at.j]  # (T, 4 size + 4)
+    one = row[:, 4 * size] > 0.5
 
     def start(i):  # value i of the start, still on ray k
-        blend = sum(at.weights[:, c] * value(c, i) for c in range(CORNERS))
-        nearest = sum(jnp.where(at.near == c, value(c, i), 0.0) for c in range(CORNERS))
-        return jnp.where(uniform, blend, nearest)
-    cs = [start(i) for i in range(2 * n + 2)]
+        blend = sum(at.weights[:, c] * row[:, c * size + i] for c in range(CORNERS))
+        return jnp.where(one, blend, row[:, i])
+    cs = [start(i) for i in range(size)]
     norm = [jax.lax.rsqrt(cs[i] ** 2 + cs[n + i] ** 2) for i in range(n)]
     first = jnp.stack([cs[i] * norm[i] for i in range(n)] + [cs[n + i] * norm[i] for i in range(n)]
                       + cs[2 * n:], -1)
-    own = sum(jnp.where(at.near == c, family[c], 0.0) for c in range(CORNERS))
-    others = jnp.stack([(value(c, 2 * n + 3) > 0.5) & (family[c] != own) & ~uniform
-                        for c in range(CORNERS)], -1)
+    others = row[:, 4 * size + 1:] > 0.5
     if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
         others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
     return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others)
@@ -201,11 +195,13 @@ def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
         others = jnp.concatenate([others, near[:, None]], -1)
 
     def build(task, slot):
-        corner = lookup["cells"][at.k[task], at.j[task], jnp.minimum(slot - 1, CORNERS - 1),
-                                 :2 * n + 2]
+        size = 2 * n + 2  # slot s in 1..3: corner s of the cell
+        row = lookup["cells"][at.k[task], at.j[task]]
+        pick = jnp.minimum(slot, CORNERS - 1)[:, None] * size + jnp.arange(size)
+        corner = jnp.take_along_axis(row, pick, 1)
         cs, lam = _turned(n, corner, at.cos_turn[task], at.sin_turn[task], at.sign[task])
         if extra:
-            is_extra = (slot == CORNERS + 1)[:, None]
+            is_extra = (slot == CORNERS)[:, None]
             cs = jnp.where(is_extra, extra_cs[task], cs)
             lam = jnp.where(is_extra, extra_lam[task], lam)
         return cs, lam
@@ -216,9 +212,10 @@ def lookup_starts(arm: PlanarArm, rays: dict, targets, n_candidates: int = CORNE
     """Every start of the default method for targets (T, 2) from the lookup cells
     (`training.lookup_arrays`) and the extra samples, as link directions: cs0 (T, C, 2n) =
     [cos q0, sin q0], lam0 (T, C, 2) and used (T, C) bool. Slot 0 (always used) is the blend
-    of a one-family cell or the nearest corner of a mixed one; slots 1..4 the cell's corners
-    (used in mixed cells only: one per other family, at most n_candidates - 1); with extra
-    samples a last slot, the nearest one turned onto beta, used within EXTRA_CELLS cells."""
+    of a one-family cell or the first corner of a mixed one; slots 1..3 the cell's other
+    corners (used in mixed cells only: one per other family, at most n_candidates - 1); with
+    extra samples a last slot, the nearest one turned onto beta, used within EXTRA_CELLS
+    cells."""
     st = _lookup(arm, rays, targets, n_candidates)
     t, slots = st.others.shape
     task = jnp.repeat(jnp.arange(t), slots)
@@ -231,52 +228,48 @@ def lookup_starts(arm: PlanarArm, rays: dict, targets, n_candidates: int = CORNE
 def best_over_candidates(solve, targets, starts: _Starts, capacity: int | None = None
                          ) -> Solution:
     """Per task, the lowest-eta converged minimum over its used starts (with none converged,
-    the first start's answer), as one batch solve(targets, starts, lam) (e.g.
-    `newton.sweep_batch`) of every task's first start and the other starts: all of them
-    where `capacity` is None, else the next LANES_PER_TASK other starts of up to `capacity`
-    tasks (compacted), and more passes of the same shape while some are left (the first
-    starts' lanes then idle)."""
+    the first start's answer), from batches solve(targets, starts, lam) (e.g.
+    `newton.sweep_batch`) of every task's first start and its other starts: all of them in
+    one batch where `capacity` is None; else the next LANES_PER_TASK other starts of up to
+    `capacity` tasks (compacted), and further passes of the same shape while some are left
+    (the first starts' lanes then idle)."""
     t, kinds = starts.others.shape
-    if capacity is None:
-        capacity, per_task = t, kinds
-    else:
-        capacity, per_task = min(t, capacity), min(kinds, LANES_PER_TASK)
     nan = jnp.full_like(targets, jnp.nan)
 
-    def one_pass(pending, best, first):
-        if capacity == t:  # every task fits: no compaction
-            chosen = jnp.arange(t)
-        else:
-            chosen = jnp.nonzero(jnp.any(pending, -1), size=capacity, fill_value=t)[0]
+    def batch(first, task, slot, valid):
+        cs, lam = starts.build(task, slot)
+        return solve(jnp.concatenate([first, jnp.where(valid[:, None], targets[task], jnp.nan)]),
+                     jnp.concatenate([starts.first, cs]), jnp.concatenate([starts.first_lam, lam]))
+
+    if capacity is None:  # one batch holds every start, task by task
+        sol = batch(targets, jnp.repeat(jnp.arange(t), kinds),
+                    jnp.tile(jnp.arange(1, kinds + 1), t), starts.others.reshape(-1))
+        return best_candidate(jax.tree_util.tree_map(
+            lambda x: jnp.concatenate([x[:t, None], x[t:].reshape(t, kinds, *x.shape[1:])], 1),
+            sol))
+    capacity, per_task = min(t, capacity), min(kinds, LANES_PER_TASK)
+
+    def one_pass(state):
+        round_, pending, best = state
+        first = round_ == 0
+        chosen = jnp.nonzero(jnp.any(pending, -1), size=capacity, fill_value=t)[0]
         task = jnp.minimum(chosen, t - 1)
         left = pending[task] & (chosen < t)[:, None]           # (capacity, kinds)
-        if per_task == kinds:
-            slot, valid = jnp.broadcast_to(jnp.arange(kinds), left.shape), left
-        else:  # the first per_task pending slots of every chosen task
-            rank = jnp.cumsum(left, -1)
-            slot = jnp.stack([jnp.argmax(left & (rank == i + 1), -1) for i in range(per_task)], -1)
-            valid = jnp.take_along_axis(left, slot, -1) & \
-                (jnp.arange(per_task) < jnp.sum(left, -1, keepdims=True))
+        rank = jnp.cumsum(left, -1)  # the first per_task pending slots of every chosen task
+        slot = jnp.stack([jnp.argmax(left & (rank == i + 1), -1) for i in range(per_task)], -1)
+        valid = jnp.take_along_axis(left, slot, -1) & \
+            (jnp.arange(per_task) < jnp.sum(left, -1, keepdims=True))
         pending = pending.at[jnp.where(valid, task[:, None], t), slot].set(False, mode="drop")
-        task, slot, valid = (jnp.repeat(task, per_task), slot.reshape(-1) + 1, valid.reshape(-1))
-        cs, lam = starts.build(task, slot)
-        main = targets if first is True else jnp.where(first, targets, nan)
-        sol = solve(jnp.concatenate([main, jnp.where(valid[:, None], targets[task], jnp.nan)]),
-                    jnp.concatenate([starts.first, cs]), jnp.concatenate([starts.first_lam, lam]))
-        head = jax.tree_util.tree_map(lambda x: x[:t], sol)
-        best = head if first is True else jax.tree_util.tree_map(
-            lambda a, b: jnp.where(first, a, b), head, best)
-        return pending, _merge(best, jax.tree_util.tree_map(lambda x: x[t:], sol), task, valid)
+        task, slot, valid = jnp.repeat(task, per_task), slot.reshape(-1) + 1, valid.reshape(-1)
+        sol = batch(jnp.where(first, targets, nan), task, slot, valid)
+        best = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a[:t], b), sol, best)
+        return round_ + 1, pending, _merge(best, jax.tree_util.tree_map(lambda x: x[t:], sol),
+                                           task, valid)
 
-    if capacity == t and per_task == kinds:  # one pass holds every start
-        return one_pass(starts.others, None, True)[1]
     shapes = jax.eval_shape(solve, targets, starts.first, starts.first_lam)
     best = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
-    _, _, best = jax.lax.while_loop(
-        lambda st: (st[0] == 0) | jnp.any(st[1]),
-        lambda st: (st[0] + 1, *one_pass(st[1], st[2], st[0] == 0)),
-        (jnp.asarray(0), starts.others, best))
-    return best
+    return jax.lax.while_loop(lambda st: (st[0] == 0) | jnp.any(st[1]), one_pass,
+                              (jnp.asarray(0), starts.others, best))[2]
 
 
 def _merge(best: Solution, other: Solution, task, valid) -> Solution:

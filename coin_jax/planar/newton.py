@@ -23,7 +23,7 @@ from .arm import PlanarArm
 from .moment import moment_coefficients
 from .limits import limited_kernel
 from .problem import (CURVATURE_FLOOR, kkt_inertia_is_correct, lagrangian_derivatives,
-                      moment_scale, reduced_hessian_is_pd_at, target_reachable)
+                      moment_scale, target_reachable)
 
 
 class _State(NamedTuple):
@@ -112,6 +112,16 @@ def _iterate(arm, target, state: _State, options: SolverOptions, cap: int) -> _S
                               lambda st: _step(arm, target, st, options), state)
 
 
+def _minimum(arm, state: _State):
+    """`problem.reduced_hessian_is_pd` at the final iterate, from its carried Hessian
+    diagonal (no sin/cos, no re-evaluation)."""
+    jx, jy = -arm.link_lengths * state.s, arm.link_lengths * state.c
+    inv_d = 1.0 / state.d
+    jxd, jyd = jx * inv_d, jy * inv_d
+    return kkt_inertia_is_correct(state.d, jnp.sum(jx * jxd), jnp.sum(jx * jyd),
+                                  jnp.sum(jy * jyd)) & jnp.all(state.d != 0)
+
+
 def _finish(arm, target, q0, lam0, state: _State, options: SolverOptions) -> Solution:
     q = jnp.arctan2(state.s, state.c)
     q = jnp.where(q >= jnp.pi, q - 2 * jnp.pi, q)  # wrap_angle's [-pi, pi), without a modulo
@@ -119,7 +129,7 @@ def _finish(arm, target, q0, lam0, state: _State, options: SolverOptions) -> Sol
                       jnp.isfinite(state.res) & jnp.all(jnp.isfinite(state.c))
                       & jnp.all(jnp.isfinite(state.s)), state.singular,
                       state.res <= options.tol,
-                      reduced_hessian_is_pd_at(arm, state.c, state.s, state.lam))
+                      _minimum(arm, state))
     eta = jnp.sum(moment_coefficients(arm) * state.c)  # eq 6
     return Solution(q, state.lam, eta, status, state.it, state.res)
 

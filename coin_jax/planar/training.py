@@ -96,7 +96,7 @@ class TrainingTable:
                     "extra_q": jnp.asarray(self.extra_q),
                     "extra_lam": jnp.asarray(self.extra_lam),
                     "lookup": None if lookup is None else
-                    {k: jnp.asarray(v) for k, v in lookup.items()},
+                    {k: jnp.asarray(v) for k, v in lookup.items() if k != "family"},
                     "mixed_share": None if lookup is None else mixed_share(lookup, self.radii)}
 
     def axis_fit(self, mode: str = "piecewise") -> PolyFit:
@@ -348,8 +348,7 @@ def _mirror_towards(q, lam, reference):
 def mixed_share(lookup: dict, radii) -> float:
     """The share of the workspace area (of targets uniform over it) in cells whose corners
     belong to more than one family: those targets get more than one start."""
-    family = lookup["cells"][..., -2]
-    mixed = ~np.all(family == family[..., :1], -1)
+    mixed = np.any(lookup["family"] != 0, -1)
     area = (radii[1:] ** 2 - radii[:-1] ** 2)[None, :] * np.ones(mixed.shape[0])[:, None]
     return float(np.sum(area * mixed) / np.sum(area))
 
@@ -360,11 +359,12 @@ def lookup_arrays(table: TrainingTable) -> dict | None:
     fits).
 
     Cell (k, j) lies between rays k, k+1 and radii j, j+1; its corners are the samples
-    (k, j), (k, j+1), (k+1, j), (k+1, j+1), turned onto ray k, each stored as [cos q (n),
-    sin q (n), lambda (2), family, representative]: corners whose postures differ by less
-    than FAMILY_TOL in every link share a family label, and the first corner of each family
-    is its representative. Also the grid: [first radius, radius step, ray step], and the
-    rays' (cos a, sin a).
+    (k, j), (k, j+1), (k+1, j), (k+1, j+1), turned onto ray k. Corners whose postures differ
+    by less than FAMILY_TOL in every link share a family, labelled by its first corner (the
+    family's representative): "family" (D-1, S-1, 4). "cells" (D-1, S-1, 4 (2n+2) + 4) holds
+    per cell the corners' [cos q (n), sin q (n), lambda (2)], whether the cell has one family
+    only, and whether corners 1, 2, 3 represent another family than corner 0's. Also the
+    grid: [first radius, radius step, ray step], and the rays' (cos a, sin a).
     """
     d, s, _ = table.q.shape
     if table.arm.has_limits or d < 2 or s < 2 or \
@@ -381,19 +381,18 @@ def lookup_arrays(table: TrainingTable) -> dict | None:
     q[-1], lam[-1] = _mirror_towards(q[-1], lam[-1], q[-2] + step)
     corners_q = np.stack([q[:-1, :-1], q[:-1, 1:], q[1:, :-1] - step, q[1:, 1:] - step], 2)
     corners_lam = np.stack([lam[:-1, :-1], lam[:-1, 1:], lam[1:, :-1], lam[1:, 1:]], 2)
-    family = np.zeros(corners_q.shape[:3])
-    representative = np.zeros(corners_q.shape[:3], bool)
-    representative[..., 0] = True
+    family = np.zeros(corners_q.shape[:3], int)
     for c in range(1, 4):
-        label = np.full(corners_q.shape[:2], np.nan)
+        label = np.full(corners_q.shape[:2], c)
         for p in range(c - 1, -1, -1):  # the first representative within FAMILY_TOL
-            near = representative[..., p] & (np.max(np.abs(wrap_angle(
+            near = (family[..., p] == p) & (np.max(np.abs(wrap_angle(
                 corners_q[..., c, :] - corners_q[..., p, :])), -1) < FAMILY_TOL)
-            label = np.where(near, family[..., p], label)
-        representative[..., c] = np.isnan(label)
-        family[..., c] = np.where(np.isnan(label), c, label)
-    cells = np.concatenate([np.cos(corners_q), np.sin(corners_q), corners_lam,
-                            family[..., None], representative[..., None]], -1)
+            label = np.where(near, p, label)
+        family[..., c] = label
+    one = np.all(family == 0, -1)
+    values = np.concatenate([np.cos(corners_q), np.sin(corners_q), corners_lam], -1)
+    cells = np.concatenate([values.reshape(*values.shape[:2], -1), one[..., None],
+                            (family[..., 1:] == np.arange(1, 4)) & ~one[..., None]], -1)
     grid = np.array([table.radii[0], table.radii[1] - table.radii[0], step])
-    return {"cells": cells, "grid": grid,
+    return {"cells": cells.astype(values.dtype), "family": family, "grid": grid,
             "ray_cs": np.stack([np.cos(table.directions), np.sin(table.directions)], -1)}

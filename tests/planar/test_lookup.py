@@ -55,14 +55,17 @@ def test_lookup_answers_equal_the_ray_fits_method_on_random_arms(arm_seed):
 
 def test_cells_are_mostly_one_family_and_one_start(planar4_table):
     lookup = lookup_arrays(planar4_table)
-    family = lookup["cells"][..., -2]
-    representative = lookup["cells"][..., -1] > 0.5
-    assert np.all(representative[..., 0])  # the first corner always starts a family
-    # a family's label is the index of its representative corner
-    for c in range(4):
-        label = family[..., c].astype(int)
-        assert np.all(representative[..., c] == (label == c))
-        assert np.all(np.take_along_axis(representative, label[..., None], -1))
+    family = lookup["family"]  # a corner's family is labelled by its first corner
+    assert np.all(family[..., 0] == 0)
+    for c in range(1, 4):
+        assert np.all(family[..., c] <= c)
+        # ... and that corner is its own family's label
+        label = family[..., c:c + 1]
+        assert np.all(np.take_along_axis(family, label, -1) == label)
+    one = lookup["cells"][..., -4] > 0.5
+    np.testing.assert_array_equal(one, np.all(family == 0, -1))
+    others = lookup["cells"][..., -3:] > 0.5  # corners 1-3 that start another family
+    np.testing.assert_array_equal(others, (family[..., 1:] == np.arange(1, 4)) & ~one[..., None])
     assert planar4_table.device["mixed_share"] < 0.05
     targets = random_targets(planar4_table.arm, TASKS, seed=9)
     _, _, used = candidate_starts(planar4_table, targets, with_used=True)
@@ -110,11 +113,10 @@ def test_direction_starts_equal_angle_starts(planar4):
 def test_more_mixed_tasks_than_one_pass_holds(planar4_table):
     """Targets in mixed cells only, with room for a few of them per pass: the extra passes
     give the answers of one pass that holds them all."""
-    lookup = planar4_table.device["lookup"]
-    family = np.asarray(lookup["cells"][..., -2])
-    k, j = np.nonzero(~np.all(family == family[..., :1], -1))
+    lookup = lookup_arrays(planar4_table)
+    k, j = np.nonzero(np.any(lookup["family"] != 0, -1))
     assert k.size
-    grid = np.asarray(lookup["grid"])
+    grid = lookup["grid"]
     radius = grid[0] + (j + 0.5) * grid[1]
     beta = (k + 0.5) * grid[2]
     targets = np.stack([radius * np.cos(beta), radius * np.sin(beta)], 1)[:64]
@@ -150,7 +152,7 @@ def test_extra_samples_join_the_starts_nearby(planar4_table):
     updated = planar4_table.with_extra_samples(targets[:2], sol.q[:2], sol.lam[:2])
     _, _, used = candidate_starts(updated, targets, with_used=True)
     used = np.asarray(used)
-    assert used.shape[1] == 6 and used[:2, -1].all()
+    assert used.shape[1] == 5 and used[:2, -1].all()  # the first start, 3 corners, the extra
     again = coin_solve(updated, targets)
     np.testing.assert_array_equal(again.status, sol.status)
     np.testing.assert_allclose(again.eta, sol.eta, atol=2e-9)

@@ -51,7 +51,6 @@ DEFAULT_CANDIDATES = 4
 CORNERS = 4              # corners of a lookup cell: at most this many families per target
 EXTRA_CELLS = 2.0        # an extra sample this many cells from the target joins its starts
 DEFAULT_SHARE = 1 / 16   # tasks whose other starts run in the first pass (`secondary_capacity`)
-LANES_PER_TASK = 2       # ... lanes each (a cell with three families needs two)
 SHARE_MARGIN = 1.25      # that share over the table's share of targets in mixed cells
 FIRST_PASS = 2           # Newton iterations per lane and sweep (`newton.sweep_batch`)
 SWEEP_SHARE = 1 / 4      # ... the share of the lanes gathered per sweep
@@ -140,21 +139,17 @@ def _turned(n: int, corner, cos_turn, sin_turn, sign):
 def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
     """Every target's first start (T, 2n), (T, 2): the blend of a one-family cell's corners,
     or the first corner of a mixed cell; and which other corners start too (T, 3) (the
-    representatives of the other families, at most n_candidates - 1). Written value by
-    value on the gathered cell rows: XLA then emits a few elementwise loops."""
+    representatives of the other families, at most n_candidates - 1)."""
     cells = lookup["cells"]
     size = 2 * n + 2
     row = cells.reshape(-1, cells.shape[-1])[at.k * cells.shape[1] + at.j]  # (T, 4 size + 4)
-    one = row[:, 4 * size] > 0.5
-
-    def start(i):  # value i of the start, still on ray k
-        blend = sum(at.weights[:, c] * row[:, c * size + i] for c in range(CORNERS))
-        return jnp.where(one, blend, row[:, i])
-    cs = [start(i) for i in range(size)]
-    norm = [jax.lax.rsqrt(cs[i] ** 2 + cs[n + i] ** 2) for i in range(n)]
-    first = jnp.stack([cs[i] * norm[i] for i in range(n)] + [cs[n + i] * norm[i] for i in range(n)]
-                      + cs[2 * n:], -1)
-    others = row[:, 4 * size + 1:] > 0.5
+    corners = row[:, :CORNERS * size].reshape(-1, CORNERS, size)
+    one = row[:, CORNERS * size] > 0.5
+    first = jnp.where(one[:, None], jnp.sum(at.weights[:, :, None] * corners, 1), corners[:, 0])
+    c, s = first[:, :n], first[:, n:2 * n]
+    norm = jax.lax.rsqrt(c * c + s * s)  # the blend of unit vectors is shorter than 1
+    first = jnp.concatenate([c * norm, s * norm, first[:, 2 * n:]], -1)
+    others = row[:, CORNERS * size + 1:] > 0.5
     if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
         others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
     return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others)
@@ -229,71 +224,55 @@ def best_over_candidates(solve, targets, starts: _Starts, capacity: int | None =
                          ) -> Solution:
     """Per task, the lowest-eta converged minimum over its used starts (with none converged,
     the first start's answer), from batches solve(targets, starts, lam) (e.g.
-    `newton.sweep_batch`) of every task's first start and its other starts: all of them in
-    one batch where `capacity` is None; else the next LANES_PER_TASK other starts of up to
-    `capacity` tasks (compacted), and further passes of the same shape while some are left
-    (the first starts' lanes then idle)."""
+    `newton.sweep_batch`) of every task's first start and the other starts of up to
+    `capacity` tasks that use some (compacted; all tasks where None); further passes of the
+    same shape while tasks are left (the first starts' lanes then idle)."""
     t, kinds = starts.others.shape
-    nan = jnp.full_like(targets, jnp.nan)
+    chosen = t if capacity is None else min(t, capacity)
 
-    def batch(first, task, slot, valid):
-        cs, lam = starts.build(task, slot)
-        return solve(jnp.concatenate([first, jnp.where(valid[:, None], targets[task], jnp.nan)]),
-                     jnp.concatenate([starts.first, cs]), jnp.concatenate([starts.first_lam, lam]))
+    def batch(first, tasks, valid):
+        """Every task's first start (NaN targets: idle) and all slots of `tasks`; the answers
+        as (first (T,), theirs (tasks, kinds))."""
+        task = jnp.repeat(tasks, kinds)
+        cs, lam = starts.build(task, jnp.tile(jnp.arange(1, kinds + 1), tasks.shape[0]))
+        lane_ok = (valid[:, None] & starts.others[tasks]).reshape(-1, 1)
+        sol = solve(jnp.concatenate([first, jnp.where(lane_ok, targets[task], jnp.nan)]),
+                    jnp.concatenate([starts.first, cs]), jnp.concatenate([starts.first_lam, lam]))
+        return (jax.tree_util.tree_map(lambda x: x[:t], sol),
+                jax.tree_util.tree_map(lambda x: x[t:].reshape(-1, kinds, *x.shape[1:]), sol))
 
-    if capacity is None:  # one batch holds every start, task by task
-        sol = batch(targets, jnp.repeat(jnp.arange(t), kinds),
-                    jnp.tile(jnp.arange(1, kinds + 1), t), starts.others.reshape(-1))
+    def best_of_rows(first, theirs):
         return best_candidate(jax.tree_util.tree_map(
-            lambda x: jnp.concatenate([x[:t, None], x[t:].reshape(t, kinds, *x.shape[1:])], 1),
-            sol))
-    capacity, per_task = min(t, capacity), min(kinds, LANES_PER_TASK)
+            lambda a, b: jnp.concatenate([a[:, None], b], 1), first, theirs))
+
+    if capacity is None:  # one batch holds every start
+        return best_of_rows(*batch(targets, jnp.arange(t), jnp.ones(t, bool)))
 
     def one_pass(state):
         round_, pending, best = state
-        first = round_ == 0
-        chosen = jnp.nonzero(jnp.any(pending, -1), size=capacity, fill_value=t)[0]
-        task = jnp.minimum(chosen, t - 1)
-        left = pending[task] & (chosen < t)[:, None]           # (capacity, kinds)
-        rank = jnp.cumsum(left, -1)  # the first per_task pending slots of every chosen task
-        slot = jnp.stack([jnp.argmax(left & (rank == i + 1), -1) for i in range(per_task)], -1)
-        valid = jnp.take_along_axis(left, slot, -1) & \
-            (jnp.arange(per_task) < jnp.sum(left, -1, keepdims=True))
-        pending = pending.at[jnp.where(valid, task[:, None], t), slot].set(False, mode="drop")
-        task, slot, valid = jnp.repeat(task, per_task), slot.reshape(-1) + 1, valid.reshape(-1)
-        sol = batch(jnp.where(first, targets, nan), task, slot, valid)
-        best = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a[:t], b), sol, best)
-        return round_ + 1, pending, _merge(best, jax.tree_util.tree_map(lambda x: x[t:], sol),
-                                           task, valid)
+        tasks = jnp.nonzero(pending, size=chosen, fill_value=t)[0]
+        valid = tasks < t
+        tasks = jnp.minimum(tasks, t - 1)
+        first, theirs = batch(jnp.where(round_ == 0, targets, jnp.nan), tasks, valid)
+        best = jax.tree_util.tree_map(lambda a, b: jnp.where(round_ == 0, a, b), first, best)
+        # per chosen task, the best of its answer so far and its other starts' answers
+        won = best_of_rows(jax.tree_util.tree_map(lambda x: x[tasks], best), theirs)
+        where = jnp.where(valid, tasks, t)
+        best = jax.tree_util.tree_map(lambda b, w: b.at[where].set(w, mode="drop"), best, won)
+        return round_ + 1, pending.at[where].set(False, mode="drop"), best
 
     shapes = jax.eval_shape(solve, targets, starts.first, starts.first_lam)
     best = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
     return jax.lax.while_loop(lambda st: (st[0] == 0) | jnp.any(st[1]), one_pass,
-                              (jnp.asarray(0), starts.others, best))[2]
-
-
-def _merge(best: Solution, other: Solution, task, valid) -> Solution:
-    """best (T tasks) with every task's lowest-eta converged answer among `other`'s lanes
-    (lane i belongs to task[i] where valid[i]) that beats it; ties go to the first lane."""
-    lanes = other.eta.shape[0]
-    ok = valid & (other.status == Status.CONVERGED)
-    key = jnp.where(ok, other.eta, jnp.inf)
-    current = jnp.where(best.status == Status.CONVERGED, best.eta, jnp.inf)
-    lowest = current.at[task].min(key)
-    win = ok & (key < current[task]) & (key == lowest[task])
-    pick = jnp.full(current.shape, lanes).at[task].min(jnp.where(win, jnp.arange(lanes), lanes))
-    take, pick = pick < lanes, jnp.minimum(pick, lanes - 1)
-    return jax.tree_util.tree_map(
-        lambda b, o: jnp.where(take.reshape(-1, *(1,) * (b.ndim - 1)), o[pick], b), best, other)
+                              (jnp.asarray(0), jnp.any(starts.others, -1), best))[2]
 
 
 def secondary_capacity(tasks: int, share: float = DEFAULT_SHARE) -> int | None:
     """Tasks whose other families' starts join the first pass: all of them for small
-    batches, else a `share` of the tasks (about twice the share of the workspace in mixed
-    cells, `training.lookup_arrays`), LANES_PER_TASK lanes each, in whole blocks."""
+    batches, else a `share` of the tasks (`secondary_share`), in whole blocks of lanes."""
     if tasks * CORNERS <= BLOCK:
         return None
-    per_block = BLOCK // LANES_PER_TASK
+    per_block = BLOCK // (CORNERS - 1)
     return max(per_block, math.ceil(tasks * share / per_block) * per_block)
 
 

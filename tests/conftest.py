@@ -13,7 +13,7 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-ROBOT_FIXTURES = {"panda"}
+ROBOT_FIXTURES = {"panda", "example_robot"}
 
 
 def pytest_collection_modifyitems(items):
@@ -51,3 +51,18 @@ def panda():
     except ValueError as exc:
         missing_robot_data(f"the Franka Panda URDF is unavailable: {exc}")
     return spatial.load_urdf(path, tip="panda_hand_tcp")
+
+
+@pytest.fixture(scope="session")
+def example_robot():
+    """name -> the supported arm's registry entry (`spatial.urdf.EXAMPLE_ROBOTS`), its URDF
+    file present."""
+    from coin_jax.spatial import urdf
+
+    def entry(name):
+        try:
+            urdf.EXAMPLE_ROBOTS[name].path()
+        except ValueError as exc:
+            missing_robot_data(f"{name}: {exc}")
+        return urdf.EXAMPLE_ROBOTS[name]
+    return entry

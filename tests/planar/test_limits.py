@@ -67,7 +67,7 @@ def test_interior_point_without_limits_is_plain_newton():
     q0 = jax.vmap(feasible_seeds, (None, 0, None, None))(
         arm, targets, jax.random.PRNGKey(1), 1)[:, 0]
     lam0 = multiplier_estimate(arm, q0)
-    options = SolverOptions(max_iter=80)
+    options = SolverOptions(max_iter=80)  # the interior point's cap, barrier_max_iter
     free = solve_batch(arm, targets, q0, lam0, options=options)
     limited = jax.jit(jax.vmap(limited_kernel(arm, options).solve))(targets, q0, lam0)
     np.testing.assert_array_equal(limited.status, free.status)
@@ -170,6 +170,7 @@ def test_projection_moves_starts_inside():
     np.testing.assert_allclose(project_into_limits(arm, inside), inside, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_coin_within_limits_reaches_the_limited_multistart():
     arm = with_limits(preset("planar4"), np.tile([-2.2, 2.2], (4, 1)))
     table = train(arm, n_samples=24, n_seeds=64, n_rays=3)

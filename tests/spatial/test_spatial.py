@@ -1,6 +1,7 @@
 """Spatial chains, the dense KKT Newton, spatial COIN and tracking."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -109,6 +110,7 @@ def test_external_loads_by_hand(arm11):
                                sp.tilting_moment(arm11, q) + payload * x_tip - k, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_closed_form_derivatives_match_autodiff_and_finite_differences(arm11):
     # with external loads too: the weights-only case is the special case of zero loads
     arm11 = dataclasses.replace(arm11, tip_force=jnp.array([0.3, -1.5, 0.8]),
@@ -151,7 +153,8 @@ def _targets(centre):
 
 def test_rotation_alone_puts_the_training_tip_on_the_target(arm11, table11):
     targets = _targets(table11.centre)[:-2]
-    starts = jax.jit(jax.vmap(sp.warm_starts, (None, None, None, 0)))  # one compile, not eager
+    starts = jax.jit(jax.vmap(functools.partial(sp.warm_starts, n_neighbours=0),  # the rays'
+                              (None, None, None, 0)))  # one compile, not eager
     q0, _ = starts(arm11, table11.device, jnp.asarray(table11.centre), jnp.asarray(targets))
     fk = jax.jit(jax.vmap(jax.vmap(sp.forward_kinematics, (None, 0)), (None, 0)))
     tips = np.asarray(fk(arm11, q0)) - table11.centre  # (T, C, 3): every candidate, both turns

@@ -75,7 +75,8 @@ def test_multi_ray_training_reproduces_the_one_ray_samples_on_ray_0(table, one_r
     np.testing.assert_array_equal(table.jumps[0], one_ray.jumps[0])
     targets = workspace[0]  # the paper method reads ray 0 alone: the same warm starts
     np.testing.assert_allclose(sp.coin_solve(table, targets, method="paper").eta,
-                               sp.coin_solve(one_ray, targets).eta, atol=SAME_TRAINING)
+                               sp.coin_solve(one_ray, targets, n_neighbours=0).eta,
+                               atol=SAME_TRAINING)
 
 
 def test_both_turns_put_any_posture_on_the_target_direction(chain, table):
@@ -95,6 +96,7 @@ def test_both_turns_put_any_posture_on_the_target_direction(chain, table):
         assert np.max(np.abs(np.asarray(turned[0] - turned[1]))) > 0.1
 
 
+@pytest.mark.slow
 def test_targets_that_defeat_the_one_ray_warm_start_are_solved_by_the_default(table, one_ray,
                                                                                workspace):
     targets, ref, found = workspace

@@ -14,9 +14,12 @@ Methods:
       family of optima (`training.lookup_arrays`) the start is their bilinear blend, as link
       directions turned onto beta, with the blended multipliers: one Newton lane per target.
       Where they do not (a family boundary crosses the cell, a few % of the workspace), the
-      nearest corner turned onto beta starts, and one representative of every other family
-      is tried too, in a compacted pass (`best_over_candidates`); the lowest-eta converged
-      minimum wins. `n_candidates` caps the starts per target.
+      corners turned onto beta start, one per family, in a compacted pass
+      (`best_over_candidates`); the lowest-eta converged minimum wins. `n_candidates` caps
+      the starts per target, taken nearest first and the other ray before the other radius
+      (`corner_order`): like the rotated fits of the `n_candidates` nearest rays, two starts
+      cover both rays of the cell, since a family of ray k may not exist at all near ray
+      k + 1.
   coin with joint limits (or a table of one ray): the piecewise fits of all rays and their
       mirror images (ray a mirrored is ray -a, with posture -q*); the `n_candidates` rays
       nearest to beta are all tried in one batch and the lowest-eta converged minimum wins.
@@ -102,6 +105,7 @@ class _Cell(NamedTuple):
     k: jax.Array       # (T,) ray cell: between rays k and k + 1
     j: jax.Array       # (T,) radius cell: between samples j and j + 1
     weights: jax.Array  # (T, 4) bilinear weights of the corners
+    order: jax.Array   # (T, 4) the corners in the order they start (`corner_order`)
     cos_turn: jax.Array  # (T,) cos (beta - a_k), beta of the mirror image above the x-axis
     sin_turn: jax.Array  # (T,) sin (beta - a_k)
     sign: jax.Array    # (T,) -1 below the x-axis (the start is the mirror image), else 1
@@ -124,7 +128,17 @@ def _locate(lookup: dict, targets) -> _Cell:
     uy = jnp.where(inside, y / jnp.where(inside, radius, 1.0), 0.0)
     ca, sa = ray_cs[k, 0], ray_cs[k, 1]
     weights = jnp.stack([(1 - f) * (1 - w), f * (1 - w), (1 - f) * w, f * w], -1)
-    return _Cell(k, j, weights, ux * ca + uy * sa, uy * ca - ux * sa, sign)
+    return _Cell(k, j, weights, corner_order(w, f), ux * ca + uy * sa, uy * ca - ux * sa, sign)
+
+
+def corner_order(w, f):
+    """The corners of a cell (corner 2 r + i lies on ray k + r and radius j + i) in the order
+    a target at fractions (w, f) of the cell (ray, radius) tries them: the nearest corner, the
+    other ray's corner at the nearer radius, the nearer ray's other radius, the far corner
+    (T, 4). A family boundary between the rays is what turning a posture cannot cross, so the
+    other ray comes before the other radius."""
+    near = 2 * (w > 0.5).astype(jnp.int32) + (f > 0.5).astype(jnp.int32)
+    return near[:, None] ^ jnp.array([0, 2, 1, 3], jnp.int32)
 
 
 def _turned(n: int, corner, cos_turn, sin_turn, sign):
@@ -138,18 +152,24 @@ def _turned(n: int, corner, cos_turn, sin_turn, sign):
 
 def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
     """Every target's first start (T, 2n), (T, 2): the blend of a one-family cell's corners,
-    or the first corner of a mixed cell; and which other corners start too (T, 3) (the
-    representatives of the other families, at most n_candidates - 1)."""
+    or the nearest corner of a mixed cell; and which of the corners at positions 1, 2, 3 of
+    `at.order` start too (T, 3): the first corner of each family not yet started, at most
+    n_candidates - 1 of them."""
     cells = lookup["cells"]
     size = 2 * n + 2
     row = cells.reshape(-1, cells.shape[-1])[at.k * cells.shape[1] + at.j]  # (T, 4 size + 4)
     corners = row[:, :CORNERS * size].reshape(-1, CORNERS, size)
     one = row[:, CORNERS * size] > 0.5
-    first = jnp.where(one[:, None], jnp.sum(at.weights[:, :, None] * corners, 1), corners[:, 0])
+    nearest = at.order[:, :1] == jnp.arange(CORNERS)
+    weights = jnp.where(one[:, None], at.weights, nearest.astype(at.weights.dtype))
+    first = jnp.sum(weights[:, :, None] * corners, 1)
     c, s = first[:, :n], first[:, n:2 * n]
     norm = jax.lax.rsqrt(c * c + s * s)  # the blend of unit vectors is shorter than 1
     first = jnp.concatenate([c * norm, s * norm, first[:, 2 * n:]], -1)
-    others = row[:, CORNERS * size + 1:] > 0.5
+    labels = jnp.concatenate([jnp.zeros_like(row[:, :1]), row[:, CORNERS * size + 1:]], -1)
+    label = jnp.take_along_axis(labels, at.order, 1)  # (T, 4) in starting order
+    others = jnp.stack([jnp.all(label[:, p:p + 1] != label[:, :p], -1)
+                        for p in range(1, CORNERS)], -1) & ~one[:, None]
     if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
         others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
     return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others)
@@ -190,9 +210,10 @@ def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
         others = jnp.concatenate([others, near[:, None]], -1)
 
     def build(task, slot):
-        size = 2 * n + 2  # slot s in 1..3: corner s of the cell
+        size = 2 * n + 2  # slot s in 1..3: the corner at position s of the target's order
         row = lookup["cells"][at.k[task], at.j[task]]
-        pick = jnp.minimum(slot, CORNERS - 1)[:, None] * size + jnp.arange(size)
+        corner = at.order[task, jnp.minimum(slot, CORNERS - 1)]
+        pick = corner[:, None] * size + jnp.arange(size)
         corner = jnp.take_along_axis(row, pick, 1)
         cs, lam = _turned(n, corner, at.cos_turn[task], at.sin_turn[task], at.sign[task])
         if extra:
@@ -207,10 +228,10 @@ def lookup_starts(arm: PlanarArm, rays: dict, targets, n_candidates: int = CORNE
     """Every start of the default method for targets (T, 2) from the lookup cells
     (`training.lookup_arrays`) and the extra samples, as link directions: cs0 (T, C, 2n) =
     [cos q0, sin q0], lam0 (T, C, 2) and used (T, C) bool. Slot 0 (always used) is the blend
-    of a one-family cell or the first corner of a mixed one; slots 1..3 the cell's other
-    corners (used in mixed cells only: one per other family, at most n_candidates - 1); with
-    extra samples a last slot, the nearest one turned onto beta, used within EXTRA_CELLS
-    cells."""
+    of a one-family cell or the nearest corner of a mixed one; slots 1..3 the cell's other
+    corners in `corner_order` (used in mixed cells only: one per other family, at most
+    n_candidates - 1); with extra samples a last slot, the nearest one turned onto beta, used
+    within EXTRA_CELLS cells."""
     st = _lookup(arm, rays, targets, n_candidates)
     t, slots = st.others.shape
     task = jnp.repeat(jnp.arange(t), slots)

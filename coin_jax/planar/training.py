@@ -363,8 +363,9 @@ def lookup_arrays(table: TrainingTable) -> dict | None:
     by less than FAMILY_TOL in every link share a family, labelled by its first corner (the
     family's representative): "family" (D-1, S-1, 4). "cells" (D-1, S-1, 4 (2n+2) + 4) holds
     per cell the corners' [cos q (n), sin q (n), lambda (2)], whether the cell has one family
-    only, and whether corners 1, 2, 3 represent another family than corner 0's. Also the
-    grid: [first radius, radius step, ray step], and the rays' (cos a, sin a).
+    only, and the family labels of corners 1, 2, 3 (corner 0's is 0): which corners start a
+    target depends on where in the cell it lies (`coin`). Also the grid: [first radius,
+    radius step, ray step], and the rays' (cos a, sin a).
     """
     d, s, _ = table.q.shape
     if table.arm.has_limits or d < 2 or s < 2 or \
@@ -392,7 +393,7 @@ def lookup_arrays(table: TrainingTable) -> dict | None:
     one = np.all(family == 0, -1)
     values = np.concatenate([np.cos(corners_q), np.sin(corners_q), corners_lam], -1)
     cells = np.concatenate([values.reshape(*values.shape[:2], -1), one[..., None],
-                            (family[..., 1:] == np.arange(1, 4)) & ~one[..., None]], -1)
+                            family[..., 1:]], -1)
     grid = np.array([table.radii[0], table.radii[1] - table.radii[0], step])
     return {"cells": cells.astype(values.dtype), "family": family, "grid": grid,
             "ray_cs": np.stack([np.cos(table.directions), np.sin(table.directions)], -1)}

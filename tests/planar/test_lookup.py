@@ -64,12 +64,19 @@ def test_cells_are_mostly_one_family_and_one_start(planar4_table):
         assert np.all(np.take_along_axis(family, label, -1) == label)
     one = lookup["cells"][..., -4] > 0.5
     np.testing.assert_array_equal(one, np.all(family == 0, -1))
-    others = lookup["cells"][..., -3:] > 0.5  # corners 1-3 that start another family
-    np.testing.assert_array_equal(others, (family[..., 1:] == np.arange(1, 4)) & ~one[..., None])
+    np.testing.assert_array_equal(lookup["cells"][..., -3:], family[..., 1:])
     assert planar4_table.device["mixed_share"] < 0.05
     targets = random_targets(planar4_table.arm, TASKS, seed=9)
     _, _, used = candidate_starts(planar4_table, targets, with_used=True)
     assert np.mean(np.asarray(used).sum(1)) < 1.1
+
+
+def test_corners_start_nearest_first_and_the_other_ray_second():
+    """Corner 2 r + i lies on ray k + r, radius j + i; a target near ray k + 1 and radius j
+    tries (k+1, j), then (k, j) on the other ray, then (k+1, j+1), then (k, j+1)."""
+    w, f = jnp.array([0.8, 0.2, 0.4, 0.6]), jnp.array([0.3, 0.3, 0.9, 0.6])
+    np.testing.assert_array_equal(coin.corner_order(w, f), [[2, 0, 3, 1], [0, 2, 1, 3],
+                                                            [1, 3, 0, 2], [3, 1, 2, 0]])
 
 
 def test_mirror_image_targets_get_mirror_answers(planar4_table):

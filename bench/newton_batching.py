@@ -2,12 +2,11 @@
 
 python bench/newton_batching.py [TASKS]: on the planar4 preset and TASKS random reachable
 targets (default 100,000), from every target's first lookup start (`coin.lookup_starts`), times
-the plain `vmap` of the Newton loop, `core.batching.solve_batch` (a capped first pass, then the
-unfinished lanes compacted; as `newton_solve_batch`) and `newton.sweep_batch` (sweeps of a
-quarter of the lanes capped at `first_pass` iterations, then the stragglers compacted; what
-`coin_solve` uses), each with its compile time; wall and process CPU time (the CPU time is
-steadier on a shared machine, but counts both cores), medians of repeats, and checks that
-every driver gives the same statuses and iterations.
+the plain `vmap` of the Newton loop and `core.batching.solve_batch` (sweeps of a share of the
+lanes capped at `first_pass` iterations, then the stragglers compacted) with the first pass
+of `newton_solve_batch` (8) and of `coin_solve` (2), each with its compile time; wall and
+process CPU time (the CPU time is steadier on a shared machine, but counts both cores),
+medians of repeats, and checks that every driver gives the same statuses and iterations.
 """
 
 import os
@@ -22,7 +21,7 @@ import numpy as np
 from coin_jax.core.batching import solve_batch
 from coin_jax.planar import SolverOptions, preset, random_targets, train
 from coin_jax.planar.coin import lookup_starts, ray_arrays
-from coin_jax.planar.newton import direction_kernel, sweep_batch
+from coin_jax.planar.newton import direction_kernel
 
 
 def timed(fn, *args, repeats=5):
@@ -47,8 +46,7 @@ if __name__ == "__main__":
     kernel = direction_kernel(arm, SolverOptions())
     solvers = {"vmap (plain)": jax.vmap(kernel.solve),
                "solve_batch 8": lambda t, a, b: solve_batch(kernel, t, a, b, 8, 0.25, 1024),
-               "solve_batch 2": lambda t, a, b: solve_batch(kernel, t, a, b, 2, 1 / 16, 1024),
-               "sweep_batch 2": lambda t, a, b: sweep_batch(kernel, t, a, b, 2, 1 / 4, 1024)}
+               "solve_batch 2": lambda t, a, b: solve_batch(kernel, t, a, b, 2, 0.25, 1024)}
     print(f"load average {os.getloadavg()[0]:.2f}; {n_tasks} lanes")
     results = []
     for name, solver in solvers.items():

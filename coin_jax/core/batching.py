@@ -3,9 +3,9 @@
 Under vmap a `lax.while_loop` steps every lane until the slowest one stops, so a few tasks
 that end at `max_iter` would cost every task `max_iter` iterations (docs/design.md).
 `solve_batch` therefore runs every lane at most `first_pass` iterations, then gathers the
-lanes still running into compact chunks, finishes them and scatters them back; both passes
-run in cache-sized blocks. It serves every solver that describes its per-task loop as a
-`Kernel`.
+lanes still running into compact chunks and finishes them; every pass runs in cache-sized
+blocks, and all passes are sweeps of one `lax.while_loop`, so the solver's loop is compiled
+once. It serves every solver that describes its per-task loop as a `Kernel`.
 """
 
 from __future__ import annotations
@@ -54,37 +54,41 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
                 tail_fraction: float = 0.25, block: int = 1024, tail_step: int | None = None):
     """`vmap(kernel.solve)` over tasks (B, d), starts (B, n) and (B, m), with the same per-task
     results, but without running every task to the slowest one (module doc). Jittable; a
-    batch of at most one block is plain `vmap(kernel.solve)`. `tail_step`: the unfinished
-    lanes run at most that many iterations per compacted chunk (then the still unfinished
-    ones are gathered again), else up to `kernel.max_iter`."""
+    batch of at most one block is plain `vmap(kernel.solve)`.
+
+    Sweeps of S = tail_fraction * B lanes (whole blocks of `block` lanes, each block stopping
+    at its own slowest lane): first the lanes in order, S at a time, each at most
+    `first_pass` iterations; then the lanes left unfinished, compacted, S at a time, to
+    `kernel.max_iter`, or at most `tail_step` more iterations per sweep (the still
+    unfinished ones are then gathered again). One sweep is one loop body whatever its kind,
+    so the Newton loop has one instantiation (compile time)."""
     batch = targets.shape[0]
     if batch <= block:  # one block: the compaction machinery would cost more than it saves
         return jax.vmap(kernel.solve)(targets, q0, lam0)
-    size = -(-batch // block) * block
-    if size > batch:  # pad to whole blocks with idle copies of the first task
-        targets, q0, lam0 = (
-            jnp.concatenate([x, jnp.broadcast_to(x[:1], (size - batch, *x.shape[1:]))])
-            for x in (targets, q0, lam0))
-    state = jax.vmap(kernel.init)(targets, q0, lam0)
-    state = state._replace(active=state.active & (jnp.arange(size) < batch))
-    state = _iterate_blocks(kernel, targets, state, min(first_pass, kernel.max_iter), block)
-    chunk = min(size, max(1, math.ceil(tail_fraction * batch / block)) * block)
+    size = min(math.ceil(tail_fraction * batch / block), math.ceil(batch / block)) * block
+    fresh = math.ceil(batch / size)  # sweeps over the lanes in order
 
     def unfinished(st):
         return jax.vmap(kernel.running, (0, None))(st, kernel.max_iter)
 
-    def finish_chunk(st):
-        idx = jnp.nonzero(unfinished(st), size=chunk, fill_value=size)[0]
-        sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), st)
-        sub = sub._replace(active=sub.active & (idx < size))  # padding lanes stay idle
-        cap = kernel.max_iter if tail_step is None else \
+    def sweep(carry):
+        state, r, _ = carry
+        in_order = r < fresh
+        idx = jax.lax.cond(in_order, lambda: jnp.minimum(r * size + jnp.arange(size), batch),
+                           lambda: jnp.nonzero(unfinished(state), size=size, fill_value=batch)[0])
+        sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), state)
+        sub = sub._replace(active=sub.active & (idx < batch))  # fill lanes stay idle
+        tail = kernel.max_iter if tail_step is None else \
             jnp.minimum(sub.it + tail_step, kernel.max_iter)
-        sub = _iterate_blocks(kernel, targets[jnp.minimum(idx, size - 1)], sub, cap, block)
-        return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), st, sub)
+        cap = jnp.where(in_order, min(first_pass, kernel.max_iter), tail)
+        sub = _iterate_blocks(kernel, targets.at[idx].get(mode="clip"), sub, cap, block)
+        state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), state, sub)
+        return state, r + 1, (r + 1 < fresh) | jnp.any(unfinished(state))
 
-    state = jax.lax.while_loop(lambda st: jnp.any(unfinished(st)), finish_chunk, state)
-    sol = jax.vmap(kernel.finish)(targets, q0, lam0, state)
-    return jax.tree_util.tree_map(lambda x: x[:batch], sol)
+    state = jax.vmap(kernel.init)(targets, q0, lam0)
+    state, _, _ = jax.lax.while_loop(lambda c: c[2], sweep,
+                                     (state, jnp.asarray(0), jnp.asarray(True)))
+    return jax.vmap(kernel.finish)(targets, q0, lam0, state)
 
 
 def chunked(solve: Callable, targets, chunk: int, progress: bool = False,

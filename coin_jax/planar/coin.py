@@ -40,12 +40,13 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
+from ..core.batching import solve_batch
 from ..core.fits import PolyFit, evaluate_fit
 from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions, Status
 from .arm import PlanarArm
 from .multistart import check_targets, multistart_solve, solve_candidates
-from .newton import direction_kernel, sweep_batch
+from .newton import direction_kernel
 from .problem import multiplier_estimate
 from .training import TrainingTable
 
@@ -55,7 +56,7 @@ CORNERS = 4              # corners of a lookup cell: at most this many families 
 EXTRA_CELLS = 2.0        # an extra sample this many cells from the target joins its starts
 DEFAULT_SHARE = 1 / 16   # tasks whose other starts run in the first pass (`secondary_capacity`)
 SHARE_MARGIN = 1.25      # that share over the table's share of targets in mixed cells
-FIRST_PASS = 2           # Newton iterations per lane and sweep (`newton.sweep_batch`)
+FIRST_PASS = 2           # Newton iterations per lane and sweep (`core.batching.solve_batch`)
 SWEEP_SHARE = 1 / 4      # ... the share of the lanes gathered per sweep
 BLOCK = 1024             # ... and lanes per cache-sized block
 
@@ -245,7 +246,7 @@ def best_over_candidates(solve, targets, starts: _Starts, capacity: int | None =
                          ) -> Solution:
     """Per task, the lowest-eta converged minimum over its used starts (with none converged,
     the first start's answer), from batches solve(targets, starts, lam) (e.g.
-    `newton.sweep_batch`) of every task's first start and the other starts of up to
+    `core.batching.solve_batch`) of every task's first start and the other starts of up to
     `capacity` tasks that use some (compacted; all tasks where None); further passes of the
     same shape while tasks are left (the first starts' lanes then idle)."""
     t, kinds = starts.others.shape
@@ -303,7 +304,7 @@ def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
     if "lookup" in rays:
         kernel = direction_kernel(arm, options)
         return best_over_candidates(
-            lambda t, cs0, lam0: sweep_batch(kernel, t, cs0, lam0, FIRST_PASS, SWEEP_SHARE, BLOCK),
+            lambda t, cs0, lam0: solve_batch(kernel, t, cs0, lam0, FIRST_PASS, SWEEP_SHARE, BLOCK),
             targets, _lookup(arm, rays, targets, n_candidates),
             secondary_capacity(targets.shape[0], share))
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,

@@ -11,7 +11,6 @@ Failures are data (`Status`), never exceptions: the functions are safe under jit
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -172,45 +171,3 @@ def newton_solve_batch(arm: PlanarArm, targets, q0, lam0,
     the same per-task results, but without running every task to the slowest one
     (`core.batching.solve_batch`: a capped first pass, then only the unfinished lanes)."""
     return solve_batch(kernel(arm, options), targets, q0, lam0, first_pass, tail_fraction, block)
-
-
-def sweep_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 2,
-                sweep_share: float = 1 / 4, block: int = 1024):
-    """`vmap(kernel.solve)` over tasks (B, d), starts (B, n), (B, m), with the same per-task
-    results, without running every task to the slowest one, and with one instantiation of
-    the Newton loop (it compiles in about 60 % of the time of `core.batching.solve_batch`).
-
-    Sweeps of S = sweep_share * B lanes, in blocks of `block` lanes (each block stops at its
-    own slowest lane): first the lanes in order, S at a time, each at most `first_pass`
-    iterations; then the lanes left unfinished, compacted (S at a time), to max_iter. A
-    batch of at most one block is plain `vmap(kernel.solve)`. Jittable."""
-    batch = targets.shape[0]
-    if batch <= block:
-        return jax.vmap(kernel.solve)(targets, q0, lam0)
-    size = min(math.ceil(batch * sweep_share / block), math.ceil(batch / block)) * block
-    fresh = math.ceil(batch / size)  # sweeps over the lanes in order
-    unfinished = jax.vmap(kernel.running, (0, None))
-
-    def blocks(t, st, cap):
-        split = lambda x: x.reshape(-1, block, *x.shape[1:])  # noqa: E731
-        out = jax.lax.map(lambda a: jax.vmap(kernel.iterate, (0, 0, None))(*a),
-                          (split(t), jax.tree_util.tree_map(split, st), cap))
-        return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
-
-    def sweep(carry):
-        state, r, _ = carry
-        idx = jax.lax.cond(
-            r < fresh, lambda: jnp.minimum(r * size + jnp.arange(size), batch),
-            lambda: jnp.nonzero(unfinished(state, kernel.max_iter), size=size,
-                                fill_value=batch)[0])
-        sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), state)
-        sub = sub._replace(active=sub.active & (idx < batch))  # fill lanes stay idle
-        cap = jnp.full(size // block, jnp.where(r < fresh, first_pass, kernel.max_iter))
-        sub = blocks(targets.at[idx].get(mode="clip"), sub, cap)
-        state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), state, sub)
-        return state, r + 1, (r + 1 < fresh) | jnp.any(unfinished(state, kernel.max_iter))
-
-    state = jax.vmap(kernel.init)(targets, q0, lam0)
-    state, _, _ = jax.lax.while_loop(lambda c: c[2], sweep,
-                                     (state, jnp.asarray(0), jnp.asarray(True)))
-    return jax.vmap(kernel.finish)(targets, q0, lam0, state)

@@ -1,4 +1,4 @@
-"""The default method's lookup warm start, its candidate passes and the sweep driver, against
+"""The default method's lookup warm start, its candidate passes and the batch driver, against
 the previous default (the 4 rays nearest to beta, rotated polynomial fits) and plain vmap."""
 
 import jax
@@ -10,7 +10,8 @@ from coin_jax import (PlanarArm, SolverOptions, Status, coin_solve, candidate_st
                       multistart_solve, preset, reaches_reference, train, warm_starts)
 from coin_jax.planar import coin, moment_scale, random_targets
 from coin_jax.planar.multistart import solve_candidates
-from coin_jax.planar.newton import direction_kernel, kernel, sweep_batch
+from coin_jax.core.batching import solve_batch
+from coin_jax.planar.newton import direction_kernel, kernel
 from coin_jax.planar.training import exchange_neighbours, lookup_arrays
 
 TASKS = 512  # one compiled shape for every comparison here
@@ -88,7 +89,7 @@ def test_mirror_image_targets_get_mirror_answers(planar4_table):
     np.testing.assert_allclose(up.eta, down.eta, atol=2e-9)
 
 
-def test_sweep_batch_equals_plain_vmap(planar4):
+def test_solve_batch_equals_plain_vmap(planar4):
     """More lanes than one block: the sweeps (in order, then the stragglers compacted) give
     every lane exactly the iterations and answer of its own unbatched solve."""
     k = direction_kernel(planar4, SolverOptions())
@@ -96,12 +97,14 @@ def test_sweep_batch_equals_plain_vmap(planar4):
     q0 = jax.random.uniform(jax.random.PRNGKey(0), (2500, 4), minval=-np.pi, maxval=np.pi)
     cs0 = jnp.concatenate([jnp.cos(q0), jnp.sin(q0)], 1)
     lam0 = jnp.zeros((2500, 2))
-    swept = jax.jit(lambda t, a, b: sweep_batch(k, t, a, b, 2, 0.25, 512))(targets, cs0, lam0)
     plain = jax.jit(jax.vmap(k.solve))(targets, cs0, lam0)
     assert np.asarray(plain.iterations).max() > 2  # stragglers were compacted
-    np.testing.assert_array_equal(swept.status, plain.status)
-    np.testing.assert_array_equal(swept.iterations, plain.iterations)
-    np.testing.assert_allclose(swept.q, plain.q, atol=1e-12)
+    for tail_step in (None, 3):  # to max_iter, or in rounds of 3 iterations
+        swept = jax.jit(lambda t, a, b: solve_batch(k, t, a, b, 2, 0.25, 512, tail_step))(
+            targets, cs0, lam0)
+        np.testing.assert_array_equal(swept.status, plain.status)
+        np.testing.assert_array_equal(swept.iterations, plain.iterations)
+        np.testing.assert_allclose(swept.q, plain.q, atol=1e-12)
 
 
 def test_direction_starts_equal_angle_starts(planar4):

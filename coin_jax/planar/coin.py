@@ -43,7 +43,7 @@ from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.batching import solve_batch
 from ..core.fits import PolyFit, evaluate_fit
 from ..core.selection import best_candidate
-from ..core.solution import Solution, SolverOptions, Status
+from ..core.solution import Solution, SolverOptions
 from .arm import PlanarArm
 from .multistart import check_targets, multistart_solve, solve_candidates
 from .newton import direction_kernel

@@ -100,7 +100,7 @@ def test_solve_batch_equals_plain_vmap(planar4):
     plain = jax.jit(jax.vmap(k.solve))(targets, cs0, lam0)
     assert np.asarray(plain.iterations).max() > 2  # stragglers were compacted
     for tail_step in (None, 3):  # to max_iter, or in rounds of 3 iterations
-        swept = jax.jit(lambda t, a, b: solve_batch(k, t, a, b, 2, 0.25, 512, tail_step))(
+        swept = jax.jit(lambda t, a, b, ts=tail_step: solve_batch(k, t, a, b, 2, 0.25, 512, ts))(
             targets, cs0, lam0)
         np.testing.assert_array_equal(swept.status, plain.status)
         np.testing.assert_array_equal(swept.iterations, plain.iterations)

@@ -92,17 +92,19 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
 
 
 def chunked(solve: Callable, targets, chunk: int, progress: bool = False,
-            desc: str = "multistart"):
+            desc: str = "multistart", whole: bool = False):
     """solve(targets (chunk, d)) -> pytree of arrays with a leading task axis, over every
     chunk of `targets` (the last one padded with copies of its first task, so one compiled
     shape serves every call); NumPy results for the T tasks. Fewer tasks than a chunk are
-    padded to the next power of two instead (a single target is not solved 64 times).
+    padded to the next power of two instead (a single target is not solved 64 times), unless
+    `whole` (a caller with many small calls of varying size: one compiled shape for all).
     `progress` shows a bar on stderr that counts finished chunks."""
     targets = np.asarray(targets)
     n_tasks = len(targets)
     if n_tasks == 0:
         raise ValueError("targets: expected at least one task")
-    chunk = min(chunk, 1 << (n_tasks - 1).bit_length())
+    if not whole:
+        chunk = min(chunk, 1 << (n_tasks - 1).bit_length())
     pad = (-n_tasks) % chunk
     padded = np.concatenate([targets, np.repeat(targets[:1], pad, 0)]) if pad else targets
     starts = range(0, len(padded), chunk)

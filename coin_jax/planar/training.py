@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.angles import wrap_angle
+from ..core.batching import chunked
 from ..core.fits import PolyFit, fit_piecewise, fit_segments, stack_fits
 from ..core.solution import MULTISTART_OPTIONS, SolverOptions, Status
 from ..core.table_file import load_table, register, save_table
@@ -313,14 +314,9 @@ def _polish(arm, targets, starts, options):
 def _solve_in_chunks(arm, targets, starts, options):
     """`solve_candidates` over (T, 2), (T, C, n) in chunks of EXCHANGE_CHUNK tasks (the last
     one padded), so that every call has one compiled shape; NumPy results."""
-    count = len(targets)
-    pad = (-count) % EXCHANGE_CHUNK
-    targets = np.concatenate([targets, np.repeat(targets[:1], pad, 0)])
-    starts = np.concatenate([starts, np.repeat(starts[:1], pad, 0)])
-    parts = [_polish(arm, targets[i:i + EXCHANGE_CHUNK], starts[i:i + EXCHANGE_CHUNK], options)
-             for i in range(0, len(targets), EXCHANGE_CHUNK)]
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:count],
-                                  *parts)
+    targets, starts = np.asarray(targets), np.asarray(starts)
+    return chunked(lambda i: _polish(arm, targets[i[:, 0]], starts[i[:, 0]], options),
+                   np.arange(len(targets))[:, None], EXCHANGE_CHUNK, whole=True)
 
 
 def _fill_along_rays(q, lam):

@@ -151,11 +151,8 @@ def direction_kernel(arm: PlanarArm, options: SolverOptions = SolverOptions()) -
     sin/cos. Same iterations and results as `kernel` from q0 = atan2(sin q0, cos q0)."""
     if arm.has_limits:
         raise ValueError("direction_kernel: the arm has joint limits (use `kernel`)")
-    return Kernel(lambda t, cs0, lam0: _init_directions(arm, t, cs0, lam0),
-                  lambda st, cap: _running(st, options, cap),
-                  lambda t, st, cap: _iterate(arm, t, st, options, cap),
-                  lambda t, cs0, lam0, st: _finish(arm, t, cs0, lam0, st, options),
-                  options.max_iter)
+    return kernel(arm, options)._replace(
+        init=lambda t, cs0, lam0: _init_directions(arm, t, cs0, lam0))
 
 
 def newton_solve(arm: PlanarArm, target, q0, lam0, options: SolverOptions = SolverOptions()):

@@ -16,14 +16,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core.angles import wrap_angle
 from ..core.batching import Kernel, solve_batch
 from ..core.solution import Solution, SolverOptions, all_finite, classify
 from .arm import PlanarArm
 from .moment import moment_coefficients
 from .limits import limited_kernel
 from .problem import (CURVATURE_FLOOR, kkt_inertia_is_correct, lagrangian_derivatives,
-                      moment_scale, reduced_hessian_is_pd, target_reachable)
+                      moment_scale, target_reachable)
 
 
 class _State(NamedTuple):
@@ -53,10 +52,14 @@ def _evaluate(arm, target, c, s, lam):
 
 
 def _init(arm, target, q0, lam0) -> _State:
-    c, s = jnp.cos(q0), jnp.sin(q0)
+    return _init_directions(arm, target, jnp.concatenate([jnp.cos(q0), jnp.sin(q0)]), lam0)
+
+
+def _init_directions(arm, target, cs0, lam0) -> _State:
+    """The loop state from a start given as link directions cs0 = [cos q0, sin q0] (2n,)."""
+    c, s = cs0[:arm.n], cs0[arm.n:]
     grad, d, h, res = _evaluate(arm, target, c, s, lam0)
-    finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)) & jnp.all(jnp.isfinite(lam0))
-    active = target_reachable(arm, target) & finite
+    active = target_reachable(arm, target) & all_finite(target, cs0, lam0)
     return _State(c, s, lam0, grad, d, h, res, jnp.asarray(0), jnp.asarray(False), active)
 
 
@@ -108,12 +111,24 @@ def _iterate(arm, target, state: _State, options: SolverOptions, cap: int) -> _S
                               lambda st: _step(arm, target, st, options), state)
 
 
+def _minimum(arm, state: _State):
+    """`problem.reduced_hessian_is_pd` at the final iterate, from its carried Hessian
+    diagonal (no sin/cos, no re-evaluation)."""
+    jx, jy = -arm.link_lengths * state.s, arm.link_lengths * state.c
+    inv_d = 1.0 / state.d
+    jxd, jyd = jx * inv_d, jy * inv_d
+    return kkt_inertia_is_correct(state.d, jnp.sum(jx * jxd), jnp.sum(jx * jyd),
+                                  jnp.sum(jy * jyd)) & jnp.all(state.d != 0)
+
+
 def _finish(arm, target, q0, lam0, state: _State, options: SolverOptions) -> Solution:
-    q = wrap_angle(jnp.arctan2(state.s, state.c))
+    q = jnp.arctan2(state.s, state.c)
+    q = jnp.where(q >= jnp.pi, q - 2 * jnp.pi, q)  # wrap_angle's [-pi, pi), without a modulo
     status = classify(all_finite(target, q0, lam0), target_reachable(arm, target),
                       jnp.isfinite(state.res) & jnp.all(jnp.isfinite(state.c))
                       & jnp.all(jnp.isfinite(state.s)), state.singular,
-                      state.res <= options.tol, reduced_hessian_is_pd(arm, q, state.lam))
+                      state.res <= options.tol,
+                      _minimum(arm, state))
     eta = jnp.sum(moment_coefficients(arm) * state.c)  # eq 6
     return Solution(q, state.lam, eta, status, state.it, state.res)
 
@@ -128,6 +143,16 @@ def kernel(arm: PlanarArm, options: SolverOptions = SolverOptions()) -> Kernel:
                   lambda t, st, cap: _iterate(arm, t, st, options, cap),
                   lambda t, q0, lam0, st: _finish(arm, t, q0, lam0, st, options),
                   options.max_iter)
+
+
+def direction_kernel(arm: PlanarArm, options: SolverOptions = SolverOptions()) -> Kernel:
+    """`kernel` for an arm without limits whose starts are link directions [cos q0, sin q0]
+    (2n,) instead of angles: a warm start built as directions (`coin`'s lookup) costs no
+    sin/cos. Same iterations and results as `kernel` from q0 = atan2(sin q0, cos q0)."""
+    if arm.has_limits:
+        raise ValueError("direction_kernel: the arm has joint limits (use `kernel`)")
+    return kernel(arm, options)._replace(
+        init=lambda t, cs0, lam0: _init_directions(arm, t, cs0, lam0))
 
 
 def newton_solve(arm: PlanarArm, target, q0, lam0, options: SolverOptions = SolverOptions()):

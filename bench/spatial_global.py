@@ -11,7 +11,13 @@ with the multistart fallback. The reference's own quality is checked on a subsam
 `--check-seeds` multistart.
 
     python bench/spatial_global.py [--preset spatial11|turntable4|panda] [--targets 2000]
-        [--seeds 32] [--json OUT]
+        [--seeds 32] [--sweep] [--json OUT]
+
+`--sweep` grades warm-start configurations instead of the methods, on the same table, targets
+and reference: every `coin_solve(n_candidates=, over_the_top=, n_neighbours=)` of
+n_candidates 1..3 x over the top off / on x n_neighbours 0..2 (a table without rays: the
+neighbours alone, 1..8), without the fallback, with the lanes (warm starts) per target; the
+rates only (no timings: each configuration is a new compiled shape).
 
 Progress goes to stderr, the results to stdout (and to --json OUT).
 
@@ -44,14 +50,22 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from coin_jax import Solution, SolvePath, Status, reaches_reference, spatial, time_call  # noqa: E402
+from coin_jax.core.batching import chunked  # noqa: E402
 from coin_jax.core.fallback import FALLBACK_SEEDS, as_numpy  # noqa: E402
+from coin_jax.core.selection import best_candidate  # noqa: E402
+from coin_jax.core.solution import SolverOptions  # noqa: E402
+from coin_jax.spatial.coin import CHUNK, warm_starts  # noqa: E402
+from coin_jax.spatial.newton import newton_solve_batch  # noqa: E402
+from coin_jax.spatial.problem import lateral_axis  # noqa: E402
 
 ETA_TOL = 1e-6  # kg m, as reaches_reference
 BAND = (0.32, 0.93)  # target radii, fractions of the reach bound from the pitch joint
-REFERENCE_SEED = 1  # the references draw other seeds than training (seed 0)
+TRAIN_SEED = 0
+REFERENCE_SEED = 1  # the references draw other seeds than training
 
 
 def log(*args):
@@ -107,6 +121,100 @@ def evaluate(table, targets, ref, graded, method, fallback_seeds, repeats):
             "fallback_share_of_time": fallback_s / (coin_s + fallback_s)}
 
 
+SWEEP = (3, True, 2)  # the widest configuration: (n_candidates, over_the_top, n_neighbours)
+
+
+def sweep_configurations(table):
+    """(n_candidates, over_the_top, n_neighbours) of the sweep, every one within SWEEP; a table
+    without rays has only neighbours (n_candidates and over_the_top change nothing there)."""
+    if not len(table.directions):
+        return [(1, False, k) for k in range(1, SWEEP[2] + 1)]
+    return [(c, top, k) for c in range(1, SWEEP[0] + 1) for top in (False, True)
+            for k in range(SWEEP[2] + 1)]
+
+
+@jax.jit
+def _lanes(arm, data, centre, targets, axis):
+    """Every lane of SWEEP's warm starts, solved: a Solution (T, C, ...)."""
+    q0, lam0 = jax.vmap(warm_starts, (None, None, None, 0, None, None, None, None))(
+        arm, data, centre, targets, axis, *SWEEP)
+    t, c, n = q0.shape
+    flat = newton_solve_batch(arm, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
+                              lam0.reshape(t * c, 3), SolverOptions(), axis)
+    return jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat)
+
+
+def lane_index(table, n_candidates, over_the_top, n_neighbours):
+    """The lanes of SWEEP's warm starts that `warm_starts(n_candidates, over_the_top,
+    n_neighbours)` makes, in its order: the nearest samples, then the rays turned directly,
+    then over the top (nearest first: top_k and `neighbour_starts` keep the nearer ones)."""
+    samples = min(SWEEP[2], len(np.asarray(table.device.samples)))
+    rays = min(SWEEP[0], len(table.directions))
+    k, c = min(n_neighbours, samples), min(n_candidates, rays)
+    flips = (0, 1) if over_the_top else (0,)
+    return np.array(list(range(k)) + [samples + f * rays + i for f in flips for i in range(c)])
+
+
+def sweep(table, targets, ref, graded):
+    """Rate, convergence and iterations over the graded targets per warm-start configuration
+    (`sweep_configurations`), no fallback. Every lane of SWEEP is solved once; a configuration
+    is the best of its lanes (`best_candidate`, as `coin_solve`), and the one with the fewest
+    lanes at the best rate is then solved by `coin_solve` itself as a check."""
+    log(f"  solving the lanes of {SWEEP} ...")
+    start = time.perf_counter()
+    centre = jnp.asarray(table.centre)
+    lanes = chunked(lambda t: _lanes(table.arm, table.device, centre, jnp.asarray(t),
+                                     lateral_axis()), targets, CHUNK)
+    log(f"  {time.perf_counter() - start:.0f} s")
+    rows, ref_g = [], subset(ref, graded)
+    for c, top, k in sweep_configurations(table):
+        index = lane_index(table, c, top, k)
+        sol = subset(as_numpy(best_candidate(jax.tree_util.tree_map(
+            lambda x, index=index: x[:, index], lanes))), graded)
+        ok = reaches_reference(sol, ref_g, ETA_TOL)
+        converged = sol.status == Status.CONVERGED
+        it = sol.iterations[converged]
+        rows.append({"n_candidates": c, "over_the_top": top, "n_neighbours": k,
+                     "lanes": len(index), "rate": float(ok.mean()),
+                     "missed": int(np.sum(~ok)), "converged": float(converged.mean()),
+                     "worse_local_minimum": float(np.mean(converged & ~ok)),
+                     "iterations_median": float(np.median(it)) if it.size else None,
+                     "iterations_max": int(it.max()) if it.size else None})
+        r = rows[-1]
+        log(f"  candidates {c}, over the top {top}, neighbours {k}: {r['lanes']} lanes, "
+            f"{100 * r['rate']:.2f} % ({r['missed']} missed)")
+    best = min(rows, key=lambda r: (-r["rate"], r["lanes"]))
+    c, top, k = best["n_candidates"], best["over_the_top"], best["n_neighbours"]
+    log(f"  check: coin_solve(n_candidates={c}, over_the_top={top}, n_neighbours={k}) ...")
+    direct = subset(as_numpy(spatial.coin_solve(table, targets, n_candidates=c,
+                                                over_the_top=top, n_neighbours=k)), graded)
+    derived = subset(as_numpy(best_candidate(jax.tree_util.tree_map(
+        lambda x: x[:, lane_index(table, c, top, k)], lanes))), graded)
+    both = (direct.status == Status.CONVERGED) & (derived.status == Status.CONVERGED)
+    check = {"n_candidates": c, "over_the_top": top, "n_neighbours": k,
+             "rate": float(reaches_reference(direct, ref_g, ETA_TOL).mean()),
+             "status_differs": int(np.sum(direct.status != derived.status)),
+             "max_eta_difference": float(np.max(np.abs(direct.eta - derived.eta)[both],
+                                                initial=0.0))}
+    default = as_numpy(best_candidate(jax.tree_util.tree_map(
+        lambda x: x[:, lane_index(table, *SWEEP)], lanes)))
+    return rows, check, default
+
+
+def sweep_table(rows, rays: bool) -> str:
+    """The sweep as a Markdown table, fewest lanes first."""
+    lines = [("| rays tried | over the top | neighbours | lanes | reaches reference | missed "
+              "| converged | iterations (median / max) |"), "|---" * 8 + "|"]
+    for r in sorted(rows, key=lambda r: (r["lanes"], -r["rate"])):
+        it = "-" if r["iterations_max"] is None else \
+            f"{r['iterations_median']:g} / {r['iterations_max']}"
+        lines.append(f"| {r['n_candidates'] if rays else '-'} "
+                     f"| {('yes' if r['over_the_top'] else 'no') if rays else '-'} "
+                     f"| {r['n_neighbours']} | {r['lanes']} | {100 * r['rate']:.2f} % "
+                     f"| {r['missed']} | {100 * r['converged']:.2f} % | {it} |")
+    return "\n".join(lines)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="spatial11", help="spatial11, turntable4 or panda")
@@ -118,13 +226,15 @@ def main():
     p.add_argument("--train-seeds", type=int, default=128)
     p.add_argument("--fallback-seeds", type=int, default=FALLBACK_SEEDS)
     p.add_argument("--repeats", type=int, default=3, help="timed warm calls (median)")
+    p.add_argument("--sweep", action="store_true",
+                   help="grade warm-start configurations instead of the methods")
     p.add_argument("--json", metavar="OUT")
     args = p.parse_args()
     chain = load_chain(args.preset)
     log(f"{chain.name}: training {args.train_samples} radii x {args.train_seeds} seeds ...")
     start = time.perf_counter()
     table = spatial.train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds,
-                                  progress=True)
+                          seed=TRAIN_SEED, progress=True)
     train_s = time.perf_counter() - start
     reach = spatial.pitch_reach(chain)
     targets = spatial.random_targets(chain, args.targets, seed=1, band=BAND)
@@ -138,28 +248,47 @@ def main():
     strong = spatial.multistart_solve(chain, targets[check], n_seeds=args.check_seeds,
                                       seed=REFERENCE_SEED + 1)
     found = np.asarray(strong.status) == Status.CONVERGED
-    log("COIN ...")
-    methods = [evaluate(table, targets, ref, graded, m, args.fallback_seeds, args.repeats)
-               for m in spatial.METHODS]
-    default = as_numpy(spatial.coin_solve(table, targets[check]))
+    strong_key = "widest_reaches_strong" if args.sweep else "default_reaches_strong"
+    if args.sweep:
+        log("sweep ...")
+        rows, sweep_check, widest = sweep(table, targets, ref, graded)
+        default = subset(widest, check)
+    else:
+        log("COIN ...")
+        methods = [evaluate(table, targets, ref, graded, m, args.fallback_seeds, args.repeats)
+                   for m in spatial.METHODS]
+        default = as_numpy(spatial.coin_solve(table, targets[check]))
     result = {
         "preset": chain.name, "joints": chain.n, "targets": args.targets,
         "graded_targets": int(len(graded)),
         "target_radii_m": [BAND[0] * reach, BAND[1] * reach],
         "rays": int(len(table.directions)), "train_samples": int(len(table.radii)),
-        "train_seeds": args.train_seeds, "train_s": train_s,
-        "reference_seeds": args.seeds, "reference_s_per_task": ref_s / args.targets,
+        "train_seeds": args.train_seeds, "train_seed": TRAIN_SEED, "train_s": train_s,
+        "reference_seeds": args.seeds, "reference_seed": REFERENCE_SEED,
+        "reference_s_per_task": ref_s / args.targets,
         "reference_check": {
             "targets": int(len(check)), "seeds": args.check_seeds,
             "strong_found": float(found.mean()),
             "reference_reaches_strong": float(np.mean(reaches_reference(
                 subset(ref, check), strong, ETA_TOL, where=found)[found])),
-            "default_reaches_strong": float(np.mean(reaches_reference(
-                default, strong, ETA_TOL, where=found)[found]))},
+            strong_key: float(np.mean(reaches_reference(default, strong, ETA_TOL,
+                                                        where=found)[found]))},
         "fallback_seeds": args.fallback_seeds,
-        "methods": methods,
     }
-    print(json.dumps(result, indent=1))
+    if args.sweep:
+        result["sweep"], result["sweep_check"] = rows, sweep_check
+        print(f"{chain.name}: {len(graded)} graded targets, reference {args.seeds} seeds "
+              f"(seed {REFERENCE_SEED}; training seed {TRAIN_SEED}); reached the "
+              f"{args.check_seeds}-seed optimum on "
+              f"{100 * result['reference_check']['reference_reaches_strong']:.1f} % of "
+              f"{len(check)}")
+        print(sweep_table(rows, bool(len(table.directions))))
+        print("coin_solve itself, {n_candidates} / {over_the_top} / {n_neighbours}: rate "
+              "{rate:.4%}, status differs on {status_differs}, max |eta difference| "
+              "{max_eta_difference:.1e} kg m".format(**sweep_check))
+    else:
+        result["methods"] = methods
+        print(json.dumps(result, indent=1))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=1)

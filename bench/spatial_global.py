@@ -14,10 +14,11 @@ with the multistart fallback. The reference's own quality is checked on a subsam
         [--seeds 32] [--sweep] [--json OUT]
 
 `--sweep` grades warm-start configurations instead of the methods, on the same table, targets
-and reference: every `coin_solve(n_candidates=, over_the_top=, n_neighbours=)` of
-n_candidates 1..3 x over the top off / on x n_neighbours 0..2 (a table without rays: the
-neighbours alone, 1..8), without the fallback, with the lanes (warm starts) per target; the
-rates only (no timings: each configuration is a new compiled shape).
+and reference: n_candidates 1..3 x over the top off / on x n_neighbours 0..2 of `coin_solve`,
+without the fallback, with the lanes (warm starts) per target, rates only (ray tables; an atlas
+has only neighbours). Every lane of the widest configuration is solved once and a configuration
+is the best of its own lanes, as `coin_solve` selects (one compile instead of 18); the one with
+the fewest lanes at the best rate is then solved by `coin_solve` itself as a check.
 
 Progress goes to stderr, the results to stdout (and to --json OUT).
 
@@ -125,10 +126,7 @@ SWEEP = (3, True, 2)  # the widest configuration: (n_candidates, over_the_top, n
 
 
 def sweep_configurations(table):
-    """(n_candidates, over_the_top, n_neighbours) of the sweep, every one within SWEEP; a table
-    without rays has only neighbours (n_candidates and over_the_top change nothing there)."""
-    if not len(table.directions):
-        return [(1, False, k) for k in range(1, SWEEP[2] + 1)]
+    """(n_candidates, over_the_top, n_neighbours) of the sweep, every one within SWEEP."""
     return [(c, top, k) for c in range(1, SWEEP[0] + 1) for top in (False, True)
             for k in range(SWEEP[2] + 1)]
 
@@ -201,15 +199,14 @@ def sweep(table, targets, ref, graded):
     return rows, check, default
 
 
-def sweep_table(rows, rays: bool) -> str:
+def sweep_table(rows) -> str:
     """The sweep as a Markdown table, fewest lanes first."""
     lines = [("| rays tried | over the top | neighbours | lanes | reaches reference | missed "
               "| converged | iterations (median / max) |"), "|---" * 8 + "|"]
     for r in sorted(rows, key=lambda r: (r["lanes"], -r["rate"])):
         it = "-" if r["iterations_max"] is None else \
             f"{r['iterations_median']:g} / {r['iterations_max']}"
-        lines.append(f"| {r['n_candidates'] if rays else '-'} "
-                     f"| {('yes' if r['over_the_top'] else 'no') if rays else '-'} "
+        lines.append(f"| {r['n_candidates']} | {'yes' if r['over_the_top'] else 'no'} "
                      f"| {r['n_neighbours']} | {r['lanes']} | {100 * r['rate']:.2f} % "
                      f"| {r['missed']} | {100 * r['converged']:.2f} % | {it} |")
     return "\n".join(lines)
@@ -236,6 +233,8 @@ def main():
     table = spatial.train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds,
                           seed=TRAIN_SEED, progress=True)
     train_s = time.perf_counter() - start
+    if args.sweep and not len(table.directions):
+        raise SystemExit("--sweep: needs a ray table (an atlas has only neighbours)")
     reach = spatial.pitch_reach(chain)
     targets = spatial.random_targets(chain, args.targets, seed=1, band=BAND)
     log(f"reference: {args.targets} targets x {args.seeds} seeds ...")
@@ -282,7 +281,7 @@ def main():
               f"{args.check_seeds}-seed optimum on "
               f"{100 * result['reference_check']['reference_reaches_strong']:.1f} % of "
               f"{len(check)}")
-        print(sweep_table(rows, bool(len(table.directions))))
+        print(sweep_table(rows))
         print("coin_solve itself, {n_candidates} / {over_the_top} / {n_neighbours}: rate "
               "{rate:.4%}, status differs on {status_differs}, max |eta difference| "
               "{max_eta_difference:.1e} kg m".format(**sweep_check))

@@ -11,7 +11,7 @@ with the multistart fallback. The reference's own quality is checked on a subsam
 `--check-seeds` multistart.
 
     python bench/spatial_global.py [--preset spatial11|turntable4|panda] [--targets 2000]
-        [--seeds 32] [--sweep] [--json OUT]
+        [--seeds 32] [--target-seed 1] [--sweep] [--json OUT]
 
 `--sweep` grades warm-start configurations instead of the methods, on the same table, targets
 and reference: n_candidates 1..3 x over the top off / on x n_neighbours 0..2 of `coin_solve`,
@@ -217,6 +217,7 @@ def main():
     p.add_argument("--preset", default="spatial11", help="spatial11, turntable4 or panda")
     p.add_argument("--targets", type=int, default=2000)
     p.add_argument("--seeds", type=int, default=32, help="reference multistart seeds")
+    p.add_argument("--target-seed", type=int, default=1, help="seed of the random targets")
     p.add_argument("--check-targets", type=int, default=200)
     p.add_argument("--check-seeds", type=int, default=128)
     p.add_argument("--train-samples", type=int, default=40)
@@ -236,7 +237,7 @@ def main():
     if args.sweep and not len(table.directions):
         raise SystemExit("--sweep: needs a ray table (an atlas has only neighbours)")
     reach = spatial.pitch_reach(chain)
-    targets = spatial.random_targets(chain, args.targets, seed=1, band=BAND)
+    targets = spatial.random_targets(chain, args.targets, seed=args.target_seed, band=BAND)
     log(f"reference: {args.targets} targets x {args.seeds} seeds ...")
     start = time.perf_counter()
     ref = spatial.multistart_solve(chain, targets, n_seeds=args.seeds, seed=REFERENCE_SEED)
@@ -259,6 +260,7 @@ def main():
         default = as_numpy(spatial.coin_solve(table, targets[check]))
     result = {
         "preset": chain.name, "joints": chain.n, "targets": args.targets,
+        "target_seed": args.target_seed,
         "graded_targets": int(len(graded)),
         "target_radii_m": [BAND[0] * reach, BAND[1] * reach],
         "rays": int(len(table.directions)), "train_samples": int(len(table.radii)),

@@ -16,13 +16,28 @@ multistart (`solve_with_fallback`), whose answers the table can remember
 Measured on spatial11 (2,000 random targets over the whole workspace, bench/spatial_global.py;
 a 40-radius x 128-seed table; share reaching the 32-seed multistart optimum, no fallback):
 the paper's x-axis ray turned directly and over the top reaches 97.35 %. With the default
-22 rays (`sphere_directions(5, 8)`): the nearest ray, both turns, 98.75 %; the 2 nearest,
-both turns, 99.90 %; the 3 nearest, direct turn only, 99.70 % (6 nearest: 99.95 %); the 3
-nearest with both turns (6 candidates, the default) 100 %, median 8 Newton iterations, at
-about twice the cost of 3 candidates. On 600 targets (24 x 64 tables, rays ranked by angle
-alone) 6 rays (`sphere_directions(3, 4)`) with the 3 nearest and both turns also reached
-100 %, but direct turns only 99.67 % (22 rays: 100 %), in a median 9 iterations against 6:
-more rays mainly buy margin and fewer iterations; training cost grows with K.
+22 rays (`sphere_directions(5, 8)`), `python bench/spatial_global.py --preset spatial11|turntable4
+--sweep [--target-seed 2]` (2026-12-16, 2-core AMD EPYC VM, CPU, float64; lanes = warm starts
+per target; two sets of 2,000 targets each):
+
+    rays tried, turns, samples    lanes         spatial11        turntable4
+    1 direct                          1   96.30 / 96.15 %   83.65 / 83.40 %
+    1 both                            2   98.75 / 98.95 %       100 / 100 %
+    3 direct                          3   99.70 / 99.95 %       100 / 100 %
+    2 both                            4   99.90 / 99.90 %       100 / 100 %
+    3 direct + 2 samples              5     99.75 / 100 %       100 / 100 %
+    2 both + 1 sample                 5   99.90 / 99.95 %       100 / 100 %
+    2 both + 2 samples (default)      6       100 / 100 %       100 / 100 %
+    3 both                            6     100 / 99.95 %       100 / 100 %
+    3 both + 2 samples                8       100 / 100 %       100 / 100 %
+
+The default is the only configuration of fewer than 8 lanes at 100 % on both arms and both
+target sets (median 7 Newton iterations on spatial11, 8 with 3 rays); through its samples come
+an updated table's extra samples and, on a limited chain, postures inside the limits (the whole
+sweep: docs/spatial.md). On 600 targets (24 x 64 tables, rays ranked by angle alone) 6 rays
+(`sphere_directions(3, 4)`) with the 3 nearest and both turns also reached 100 %, but direct
+turns only 99.67 % (22 rays: 100 %), in a median 9 iterations against 6: more rays mainly buy
+margin and fewer iterations; training cost grows with K.
 
 Every table also warm-starts from its nearest solved samples in task space (ray samples,
 atlas samples, extra samples; `atlas.neighbour_starts`), as they are: within the joint limits
@@ -50,7 +65,7 @@ from .problem import TippingAxis, lateral_axis, multiplier_estimate
 from .training import SpatialTable, WarmStartData
 
 METHODS = ("coin", "paper")
-DEFAULT_CANDIDATES = 3   # nearest rays tried per target, each turned directly and over the top
+DEFAULT_CANDIDATES = 2   # nearest rays tried per target, each turned directly and over the top
 # targets per jitted call: large batches share one compiled shape, and the warm starts of
 # 10,000 spatial11 targets in one call stalled inside XLA's CPU runtime (jax 0.10.2, 0 % CPU)
 CHUNK = 2048

@@ -7,6 +7,10 @@ compilation cache in pytest's cache directory (`.pytest_cache/d/jax-compilation`
 `JAX_COMPILATION_CACHE_DIR` so that the notebook kernels share it too): a program one
 worker compiled is loaded by the others and by later runs (`-m slow`, `-m robots`,
 reruns). `pytest --cache-clear` (or `-p no:cacheprovider`) starts from an empty cache.
+The fast suite (the default marker selection) also compiles with XLA's backend optimisation
+level 0: about half the compile time for slower code, which its small batches do not
+notice; results agree with the optimised build to round-off. `-m slow` and `-m robots`
+(CI runs both) keep the default level, so every solver is also tested as users run it.
 
 Markers (pyproject.toml): `slow` (long checks, run with -m slow) and `robots` (needs the
 `robots` extra; every test that uses a robot fixture gets it). A robot test skips where the
@@ -24,9 +28,14 @@ jax.config.update("jax_enable_x64", True)
 
 ROBOT_FIXTURES = {"panda", "example_robot"}
 CACHE_MIN_COMPILE_S = 0.5  # smaller programs compile faster than they load
+FAST_SUITE = "not slow and not robots"  # the marker selection of pyproject.toml's addopts
+FAST_SUITE_XLA_FLAGS = "--xla_backend_optimization_level=0"
 
 
 def pytest_configure(config):
+    if config.getoption("markexpr") == FAST_SUITE:  # before JAX starts its backend
+        os.environ["XLA_FLAGS"] = " ".join(
+            filter(None, [os.environ.get("XLA_FLAGS"), FAST_SUITE_XLA_FLAGS]))
     cache = getattr(config, "cache", None)
     if cache is None:  # -p no:cacheprovider: no shared compilation cache
         return

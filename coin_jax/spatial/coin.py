@@ -17,7 +17,7 @@ Measured on spatial11 (2,000 random targets over the whole workspace, bench/spat
 a 40-radius x 128-seed table; share reaching the 32-seed multistart optimum, no fallback):
 the paper's x-axis ray turned directly and over the top reaches 97.35 %. With the default
 22 rays (`sphere_directions(5, 8)`), `python bench/spatial_global.py --preset spatial11|turntable4
---sweep [--target-seed 2]` (2026-12-16, 2-core AMD EPYC VM, CPU, float64; lanes = warm starts
+--sweep [--target-seed 2]` (2026-12-16, 2-core Intel Xeon VM, CPU, float64; lanes = warm starts
 per target; two sets of 2,000 targets each):
 
     rays tried, turns, samples    lanes         spatial11        turntable4

@@ -57,9 +57,9 @@ def test_random_arms_reach_the_reference_above_a_floor():
     """Fixed seeded sample: 6 random arms (3-5 links), 30 front-domain targets each, graded
     where the (independently seeded) reference converged.
 
-    Measured 30 / 30 on every arm with the former default (7 rays x 4 candidates) and with
-    today's lookup (2026-12-16); the floor of 29 / 30 per arm leaves one target for a
-    reference that misses the optimum.
+    Measured 30 / 30 on every arm with the former default (7 rays x 4 candidates,
+    2026-12-16); the lookup default passes the same floor. The floor of 29 / 30 per arm
+    leaves one target for a reference that misses the optimum.
     """
     rng = np.random.default_rng(2026)
     rates = []

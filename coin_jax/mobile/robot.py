@@ -35,8 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..spatial.chain import SpatialChain
-from ..spatial.urdf import (URDF_TO_COIN, _Body, _inertial, _origin, chain_from_urdf,
-                            example_robot_urdf, joint_motion, parse_urdf)
+from ..spatial.urdf import (URDF_TO_COIN, UrdfTree, _Body, _inertial, chain_from_urdf,
+                            example_robot_urdf, parse_urdf)
 from .closed_loop import Case
 from .support import SupportPolygon, convex_hull, support_polygon
 
@@ -106,7 +106,13 @@ def robot_from_dict(d, source: str = "robot", folder: str | Path = ".") -> Robot
         robot = parse_urdf(urdf_path)
     except ValueError as exc:
         fail("urdf", str(exc))
-    tree = _Tree(robot, source)
+    try:
+        tree = UrdfTree(robot)
+    except ValueError as exc:
+        fail("urdf", str(exc))
+    roots = tree.roots()
+    if len(roots) != 1:
+        fail("urdf", f"expected one root link, found {roots}")
     mount, tip = d["mount"], d["tip"]
     for field, link in (("mount", mount), ("tip", tip)):
         if link not in tree.links:
@@ -125,7 +131,7 @@ def robot_from_dict(d, source: str = "robot", folder: str | Path = ".") -> Robot
     except ValueError as exc:
         fail("mount", str(exc))
 
-    poses = tree.poses(values)
+    poses = tree.poses(roots[0], values)
     moving = tree.descendants(movable[0].find("child").get("link"))
     rest = _Body()
     for link, (rot, pos) in poses.items():
@@ -167,60 +173,7 @@ def _urdf_path(spec: str, folder: Path, fail) -> Path:
     return path
 
 
-class _Tree:
-    """The links and joints of a URDF as a tree."""
-
-    def __init__(self, robot, source):
-        self.links = {link.get("name"): link for link in robot.findall("link")}
-        self.joints = {}
-        self.parent_of, self.children = {}, {}
-        for j in robot.findall("joint"):
-            p, c = j.find("parent"), j.find("child")
-            if p is None or c is None:
-                raise ValueError(f"{source}: urdf: joint {j.get('name')!r} needs <parent> and "
-                                 "<child>")
-            self.joints[j.get("name")] = j
-            self.parent_of[c.get("link")] = j
-            self.children.setdefault(p.get("link"), []).append(j)
-        roots = [k for k in self.links if k not in self.parent_of]
-        if len(roots) != 1:
-            raise ValueError(f"{source}: urdf: expected one root link, found {roots}")
-        self.root = roots[0]
-
-    def path(self, base, tip):
-        """The joints from base to tip, or None when tip does not descend from base."""
-        out, link = [], tip
-        while link != base:
-            if link not in self.parent_of:
-                return None
-            out.append(self.parent_of[link])
-            link = out[-1].find("parent").get("link")
-        return out[::-1]
-
-    def descendants(self, link):
-        out, stack = set(), [link]
-        while stack:
-            k = stack.pop()
-            out.add(k)
-            stack.extend(j.find("child").get("link") for j in self.children.get(k, []))
-        return out
-
-    def poses(self, values):
-        """Every link's (R, p) in the root link's frame (URDF axes) at joint `values`."""
-        out, stack = {self.root: (np.eye(3), np.zeros(3))}, [self.root]
-        while stack:
-            link = stack.pop()
-            rot, pos = out[link]
-            for j in self.children.get(link, []):
-                r, p = _origin(j, f"joint {j.get('name')!r}")
-                mr, mp = joint_motion(j, values.get(j.get("name"), 0.0))
-                child = j.find("child").get("link")
-                out[child] = (rot @ r @ mr, pos + rot @ (p + r @ mp))
-                stack.append(child)
-        return out
-
-
-def _base_configuration(given, tree: _Tree, arm_joints, fail) -> dict:
+def _base_configuration(given, tree: UrdfTree, arm_joints, fail) -> dict:
     """Every movable joint off the arm -> its value: the given ones (checked), mimic joints
     from their leader, the others 0."""
     field = "base_configuration"

@@ -155,38 +155,84 @@ def joint_motion(joint: ET.Element, value: float):
     return np.eye(3) + np.sin(value) * k + (1 - np.cos(value)) * k @ k, np.zeros(3)
 
 
+class UrdfTree:
+    """The links and joints of a parsed <robot> as a tree: links and joints by name, each
+    link's parent joint and child joints."""
+
+    def __init__(self, robot: ET.Element):
+        self.links = {link.get("name"): link for link in robot.findall("link")}
+        self.joints, self.parent_of, self.children = {}, {}, {}
+        for j in robot.findall("joint"):
+            p, c = j.find("parent"), j.find("child")
+            if p is None or c is None:
+                raise ValueError(f"joint {j.get('name')!r}: needs <parent> and <child>")
+            self.joints[j.get("name")] = j
+            self.parent_of[c.get("link")] = j
+            self.children.setdefault(p.get("link"), []).append(j)
+
+    def roots(self) -> list:
+        """The links without a parent joint (one in a valid URDF)."""
+        return [k for k in self.links if k not in self.parent_of]
+
+    def path(self, base: str, tip: str):
+        """The joints from base to tip, or None when tip does not descend from base."""
+        out, link = [], tip
+        while link != base:
+            if link not in self.parent_of:
+                return None
+            out.append(self.parent_of[link])
+            link = out[-1].find("parent").get("link")
+        return out[::-1]
+
+    def descendants(self, link: str) -> set:
+        """The link and every link below it."""
+        out, stack = set(), [link]
+        while stack:
+            k = stack.pop()
+            out.add(k)
+            stack.extend(j.find("child").get("link") for j in self.children.get(k, []))
+        return out
+
+    def poses(self, root: str, values: dict) -> dict:
+        """Every link below `root` -> its (R, p) in root's frame (URDF axes) at joint
+        `values` (joint name -> value, missing ones at 0)."""
+        out, stack = {root: (np.eye(3), np.zeros(3))}, [root]
+        while stack:
+            link = stack.pop()
+            for j in self.children.get(link, []):
+                child = j.find("child").get("link")
+                out[child] = child_pose(j, *out[link], values.get(j.get("name"), 0.0))
+                stack.append(child)
+        return out
+
+
+def child_pose(joint: ET.Element, rot, pos, value: float = 0.0):
+    """(R, p) of a joint's child link from its parent's (rot, pos): <origin>, then the
+    joint's motion at `value` (`joint_motion`)."""
+    r, p = _origin(joint, f"joint {joint.get('name')!r}")
+    mr, mp = joint_motion(joint, value)
+    return rot @ r @ mr, pos + rot @ (p + r @ mp)
+
+
 def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
                     name: str = "robot", flat_joints: str = "freeze",
                     joint_values: dict | None = None) -> SpatialChain:
     """The chain of `load_urdf` from a parsed <robot>; `joint_values` (joint name -> value)
     sets the joints of the subtrees off the path, folded into their links (default 0)."""
     joint_values = joint_values or {}
-    links = {link.get("name"): link for link in robot.findall("link")}
-    joints = robot.findall("joint")
-    parent_of = {}
-    children = {}
-    for j in joints:
-        p, c = j.find("parent"), j.find("child")
-        if p is None or c is None:
-            raise ValueError(f"joint {j.get('name')!r}: needs <parent> and <child>")
-        parent_of[c.get("link")] = j
-        children.setdefault(p.get("link"), []).append(j)
+    tree = UrdfTree(robot)
+    links, children = tree.links, tree.children
     if base is None:
-        roots = [k for k in links if k not in parent_of]
+        roots = tree.roots()
         if len(roots) != 1:
             raise ValueError(f"URDF: expected one root link, found {roots}")
         base = roots[0]
     for field, link in (("base", base), ("tip", tip)):
         if link not in links:
             raise ValueError(f"{field} link {link!r} is not in the URDF")
-    path = []  # joints from base to tip
-    link = tip
-    while link != base:
-        if link not in parent_of:
-            raise ValueError(f"tip link {tip!r} does not descend from base link {base!r}")
-        path.append(parent_of[link])
-        link = parent_of[link].find("parent").get("link")
-    path.reverse()
+    path = tree.path(base, tip)  # joints from base to tip
+    if path is None:
+        raise ValueError(f"tip link {tip!r} does not descend from base link {base!r}")
     on_path = {j.get("name") for j in path}
     for j in path:
         kind = j.get("type")
@@ -203,9 +249,8 @@ def chain_from_urdf(robot: ET.Element, tip: str, base: str | None = None,
         body.add(rot, pos, *_inertial(links[link_name]))
         for j in children.get(link_name, []):
             if j.get("name") not in on_path:
-                r, p = _origin(j, f"joint {j.get('name')!r}")
-                mr, mp = joint_motion(j, joint_values.get(j.get("name"), 0.0))
-                fold(body, j.find("child").get("link"), rot @ r @ mr, pos + rot @ (p + r @ mp))
+                fold(body, j.find("child").get("link"),
+                     *child_pose(j, rot, pos, joint_values.get(j.get("name"), 0.0)))
 
     # walk the path: fixed joints compose into the pending origin (rot, pos), expressed in
     # the frame of the last movable joint (or the base link)

@@ -201,19 +201,23 @@ def run_adapt(spec: str, out_dir: str | Path, n_scenarios: int = DEFAULT_SCENARI
 
 def _write_timeseries(path: Path, run, baseline) -> None:
     import numpy as np
-
-    from ..core.files import atomic_write
-    from ..core.solution import STATUS_LABELS
     n = run.q.shape[-1]
     header = ["t", "load", "margin", "margin_baseline", "violated", "base_x", "base_accel",
               "lever_target", *(f"q{i + 1}" for i in range(n)), "status"]
-    rows = [",".join(header)]
-    for k in range(len(run.time)):
-        values = [run.time[k], run.load[k], run.margin[k], baseline.margin[k],
-                  int(run.violated[k]), run.base_x[k], run.base_accel[k], run.lever_target[k],
-                  *np.asarray(run.q[k])]
-        rows.append(",".join(f"{v:.9g}" for v in values) + f",{STATUS_LABELS[run.status[k]]}")
-    atomic_write(path, ("\n".join(rows) + "\n").encode())
+    rows = ([run.time[k], run.load[k], run.margin[k], baseline.margin[k], int(run.violated[k]),
+             run.base_x[k], run.base_accel[k], run.lever_target[k], *np.asarray(run.q[k])]
+            for k in range(len(run.time)))
+    write_samples(path, header, rows, run.status)
+
+
+def write_samples(path: Path, header, rows, statuses) -> None:
+    """A time series CSV (atomically): the header, then per sample its numbers (%.9g) and
+    its solver status label last."""
+    from ..core.files import atomic_write
+    from ..core.solution import STATUS_LABELS
+    lines = [",".join(header)] + [",".join(f"{v:.9g}" for v in values) + f",{STATUS_LABELS[s]}"
+                                  for values, s in zip(rows, statuses)]
+    atomic_write(path, ("\n".join(lines) + "\n").encode())
 
 
 def _print_table(summary: dict) -> None:

@@ -172,18 +172,15 @@ def run_robot(args) -> dict:
 def _write_timeseries(path: Path, run, baseline) -> None:
     import numpy as np
 
-    from ..core.files import atomic_write
-    from ..core.solution import STATUS_LABELS
+    from .adapt import write_samples
     k_edges, n = run.margins.shape[-1], run.q.shape[-1]
     header = ["t", "load", "min_margin", "min_margin_baseline", "critical_edge", "violated",
               "base_x", "base_z", "accel_x", "accel_z", "com_x", "com_y", "com_z", "zmp_x",
               "zmp_z", "zmp_x_baseline", "zmp_z_baseline",
               *(f"margin_{e}" for e in range(k_edges)), *(f"q{i + 1}" for i in range(n)),
               "status"]
-    rows = [",".join(header)]
-    for k in range(len(run.time)):
-        values = [run.time[k], run.load[k], np.min(run.margins[k]), np.min(baseline.margins[k]),
-                  run.critical[k], int(run.violated[k]), *run.base[k], *run.base_accel[k],
-                  *run.com[k], *run.zmp[k], *baseline.zmp[k], *run.margins[k], *run.q[k]]
-        rows.append(",".join(f"{v:.9g}" for v in values) + f",{STATUS_LABELS[run.status[k]]}")
-    atomic_write(path, ("\n".join(rows) + "\n").encode())
+    rows = ([run.time[k], run.load[k], np.min(run.margins[k]), np.min(baseline.margins[k]),
+             run.critical[k], int(run.violated[k]), *run.base[k], *run.base_accel[k],
+             *run.com[k], *run.zmp[k], *baseline.zmp[k], *run.margins[k], *run.q[k]]
+            for k in range(len(run.time)))
+    write_samples(path, header, rows, run.status)

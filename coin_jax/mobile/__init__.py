@@ -12,11 +12,15 @@ and a robot file (JSON); docs/mobile.md.
 from .closed_loop import (Case, Scenario, Summary, Trajectory, centre_of_mass, initial_posture,
                           inertial_loads, load_force, make_scenario, margins, random_scenarios,
                           simulate, summarize, sweep, zero_moment_point)
+from .maxmin import (MAXMIN_OPTIONS, MaxMinSolution, best_maxmin, edge_margins,
+                     maxmin_multistart, maxmin_solve)
 from .robot import Robot, load_robot, robot_from_dict
 from .support import (Stability, SupportPolygon, convex_hull, edge_axes, edge_moments,
                       margin_shift, repositioning, stability, support_polygon, weight_margins)
 
 __all__ = [
+    "MAXMIN_OPTIONS", "MaxMinSolution", "best_maxmin", "edge_margins", "maxmin_multistart",
+    "maxmin_solve",
     "Case", "Robot", "Scenario", "Stability", "Summary", "SupportPolygon", "Trajectory",
     "centre_of_mass", "convex_hull", "edge_axes", "edge_moments", "inertial_loads",
     "initial_posture", "load_force", "load_robot", "make_scenario", "margin_shift", "margins",

@@ -36,6 +36,13 @@ def fraction_to_boundary(value, step, tau):
     return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
 
 
+def halve_until(alpha, ok, halvings: int = 30):
+    """The step alpha halved until ok(alpha) (at most `halvings` times): constraints that
+    are nonlinear in the step may be violated where their linearisation is not."""
+    return jax.lax.while_loop(lambda s: ~ok(s[0]) & (s[1] < halvings),
+                              lambda s: (0.5 * s[0], s[1] + 1), (alpha, 0))[0]
+
+
 def clip_multipliers(z, mu, slack, mask):
     """Bound multipliers with z_j c_j within [mu / Z_SPREAD, mu Z_SPREAD]; 0 where unset."""
     return jnp.where(mask, jnp.clip(z, mu / (Z_SPREAD * slack), Z_SPREAD * mu / slack), 0.0)

@@ -5,12 +5,13 @@ The paper minimises the tilting moment about one axis; a base on a polygon tips 
 edge is weakest. The max-min is not smooth, its epigraph is, exactly:
 
     max_{q, t}  t   s.t.  FK(q) = P (eq 3),  margin_e(q) >= t for every edge e,
-                          lo <= q <= hi,  y_j(q) >= floor + clearance for every joint origin j,
+                          lo <= q <= hi,  y_j(q) >= floor for every joint origin j,
 
-margin_e the margin of `support` over edge e with the arm's load (`tip_force`) and the floor
-constraints optional (`clearance=None`). It is solved by the primal-dual interior point of
-core/interior.py on x = (q, t) with every inequality as one vector c(x) >= 0 (the joint
-limits as in spatial/newton.py, the margins, the floor): the log barrier is added to the
+margin_e the margin of `support` over edge e with the arm's load (`tip_force`), and the floor
+constraints optional (`floor`: the plane's height y, e.g. `support.floor`, or None). It is
+solved by the primal-dual interior point of core/interior.py on x = (q, t) with every
+inequality as one vector c(x) >= 0 (the joint limits as in spatial/newton.py, the margins,
+the floor): the log barrier is added to the
 Lagrangian L = -t - lam^T h - z^T c, and Newton on grad L = 0, h = 0, z_j c_j = mu eliminates z:
 
     [[H + A^T diag(z/c) A + s I, J^T], [J, 0]] [dx; dlam] = [-(grad f + J^T lam - A^T mu/c); h],
@@ -18,7 +19,8 @@ Lagrangian L = -t - lam^T h - z^T c, and Newton on grad L = 0, h = 0, z_j c_j = 
 A = dc/dx, H the Hessian of L (autodiff; x has n + 1 entries), J = [dFK/dq, 0]. Inertia
 correction as spatial/newton.py's (s = INERTIA_SHIFT - 2 lam_min where the reduced Hessian is
 not positive definite), the same barrier update, fraction-to-boundary rule and multiplier
-clipping; since c is nonlinear in q, the step is also halved until c > 0 at the new point.
+clipping; since c is nonlinear in q, the step is also halved until c > 0 at the new point
+(`core.interior.halve_until`, as spatial/newton.py's floor rows).
 Margins and t are scaled by `moment_scale` (kg m) and floor heights by the reach, so that
 residuals and mu are relative, as in spatial/newton.py.
 
@@ -27,8 +29,9 @@ Hessian of L is positive semidefinite (to STRICT_MIN) on the null space of J and
 constraints' gradients, NOT_MINIMUM where it has a negative eigenvalue. Semidefinite, not
 definite: the max-min is often not strict. With the target straight ahead, the arm's
 self-motion in its vertical plane moves no mass sideways, so a lateral edge's margin, when it
-is the smallest, is constant along it (a zero eigenvalue, measured 5e-12 on the cart). A start with a joint at or below
-the floor plane cannot enter the barrier and ends at 0 iterations as max_iter.
+is the smallest, is constant along it (a zero eigenvalue, measured 5e-12 on the cart). A
+start with a joint at or below the floor plane cannot enter the barrier and ends at 0
+iterations as max_iter.
 `maxmin_multistart` is the global reference (II.E): random postures, damped least-squares
 projection onto the target, the epigraph solve from each, the largest converged t.
 """
@@ -42,19 +45,16 @@ import jax.numpy as jnp
 
 from ..core.angles import wrap_angle
 from ..core.interior import (boundary_tau, clip_multipliers, fraction_to_boundary, free_joints,
-                             next_barrier)
+                             halve_until, next_barrier)
 from ..core.solution import SolverOptions, Status, all_finite, classify
 from ..spatial.chain import SpatialChain
-from ..spatial.newton import (INERTIA_SHIFT, MU0, STRICT_MIN, _into_limits,
-                              _project, random_postures)
-from ..spatial.problem import (forward_kinematics, joint_frames, moment_scale,
-                               target_reachable, tilting_moment)
+from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, _heights, _into_limits,
+                              _project, random_postures, tangent_min_eig)
+from ..spatial.problem import forward_kinematics, moment_scale, target_reachable, tilting_moment
 from .support import SupportPolygon, edge_axes
 
 MAXMIN_OPTIONS = SolverOptions(tol=1e-10, max_iter=100, max_step=0.5)
 START_GAP = 1e-2    # t starts this far (x moment_scale) below the smallest margin of the start
-BACKTRACK = 30      # halvings of a step that would leave c > 0 (nonlinear c)
-NULL_TOL = 1e-10    # singular values below NULL_TOL x the largest span the tangent space
 
 
 class MaxMinSolution(NamedTuple):
@@ -87,35 +87,34 @@ def edge_margins(chain: SpatialChain, support: SupportPolygon, q):
     return -jax.vmap(lambda p, d: tilting_moment(chain, q, type(axes)(p, d)))(*axes)
 
 
-def _inequalities(chain, support, clearance, x):
-    """c(x) (k,): [q - lo; hi - q; margins / scale - t; (y_j - floor - clearance) / reach].
+def _inequalities(chain, support, floor, x):
+    """c(x) (k,): [q - lo; hi - q; margins / scale - t; (y_j - floor) / reach].
     The mask of `_mask` says which entries are constraints (finite limits)."""
     q, t = x[:-1], x[-1]
     scale, reach = moment_scale(chain)
     lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
     parts = [jnp.where(jnp.isfinite(lo), q - lo, 1.0), jnp.where(jnp.isfinite(hi), hi - q, 1.0),
              edge_margins(chain, support, q) / scale - t]
-    if clearance is not None:
-        heights = joint_frames(chain, q)[1][:, 1]
-        parts.append((heights - support.floor - clearance) / reach)
+    if floor is not None:
+        parts.append((_heights(chain, q) - floor) / reach)
     return jnp.concatenate(parts)
 
 
-def _mask(chain, support, clearance):
+def _mask(chain, support, floor):
     lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
-    rest = support.vertices.shape[0] + (0 if clearance is None else chain.n)
+    rest = support.vertices.shape[0] + (0 if floor is None else chain.n)
     return jnp.concatenate([jnp.isfinite(lo), jnp.isfinite(hi), jnp.ones(rest, bool)])
 
 
-def _derivatives(chain, support, clearance, target, x, lam, z):
+def _derivatives(chain, support, floor, target, x, lam, z):
     """grad L (n + 1,) and its Hessian (without the barrier), h (3,), J (3, n + 1), c, A."""
     def ell(x):
         return -x[-1] + jnp.dot(lam, forward_kinematics(chain, x[:-1])) \
-            - jnp.dot(z, _inequalities(chain, support, clearance, x))
+            - jnp.dot(z, _inequalities(chain, support, floor, x))
 
     fk = lambda x: forward_kinematics(chain, x[:-1])  # noqa: E731
-    c = _inequalities(chain, support, clearance, x)
-    a = jax.jacfwd(lambda x: _inequalities(chain, support, clearance, x))(x)
+    c = _inequalities(chain, support, floor, x)
+    a = jax.jacfwd(lambda x: _inequalities(chain, support, floor, x))(x)
     return (jax.grad(ell)(x), jax.hessian(ell)(x), target - fk(x), jax.jacfwd(fk)(x), c, a)
 
 
@@ -124,32 +123,23 @@ def _error(grad, h, z, c, mask, mu, reach):
     return jnp.maximum(jnp.maximum(jnp.max(jnp.abs(grad)), jnp.max(jnp.abs(h)) / reach), comp)
 
 
-def _tangent(rows):
-    """(m, m) basis of the null space of rows (r, m) as columns, and which columns span it."""
-    _, sv, vt = jnp.linalg.svd(rows, full_matrices=True)
-    sv = jnp.concatenate([sv, jnp.zeros(vt.shape[0] - sv.shape[0], sv.dtype)])
-    return vt.T, sv <= NULL_TOL * jnp.maximum(sv[0], 1.0)
-
-
-def _step(chain, support, clearance, target, options, mask, st: _State) -> _State:
+def _step(chain, support, floor, target, options, mask, st: _State) -> _State:
     """One primal-dual step (module docstring)."""
     n1 = st.x.shape[0]
     _, reach = moment_scale(chain)
-    grad, hess, h, jac, c, a = _derivatives(chain, support, clearance, target, st.x, st.lam,
+    grad, hess, h, jac, c, a = _derivatives(chain, support, floor, target, st.x, st.lam,
                                             st.z)
     mu = next_barrier(st.mu, _error(grad, h, st.z, c, mask, st.mu, reach), options.tol)
     sigma = jnp.where(mask, st.z / c, 0.0)
     w = hess + a.T @ (sigma[:, None] * a)
     g = grad + a.T @ jnp.where(mask, st.z - mu / c, 0.0)
-    basis, null = _tangent(jac)
-    red = basis.T @ w @ basis
-    red = jnp.where(null[:, None] & null[None, :], red, jnp.diag(jnp.where(null, 0.0, 1.0)))
-    lam_min = jnp.linalg.eigvalsh(red)[0]
+    lam_min = tangent_min_eig(jac, w)
     shift = jnp.where(lam_min > 0, 0.0, INERTIA_SHIFT - 2.0 * lam_min)
     kkt = jnp.block([[w + shift * jnp.eye(n1), jac.T], [jac, jnp.zeros((3, 3))]])
     sol = jnp.linalg.solve(kkt, jnp.concatenate([-g, h]))
     dx, dlam = sol[:n1], sol[n1:]
-    singular = (jnp.sum(null) != n1 - 3) | ~all_finite(dx, dlam)
+    sv = jnp.linalg.svd(jac, compute_uv=False)  # J lost rank (as spatial/newton.py's test)
+    singular = (sv[-1] <= SINGULAR_TOL * sv[0]) | ~all_finite(dx, dlam)
     dx, dlam = jnp.where(singular, 0.0, dx), jnp.where(singular, 0.0, dlam)
     a_dx = a @ dx
     dz = jnp.where(mask, mu / c - st.z - sigma * a_dx, 0.0)
@@ -160,17 +150,16 @@ def _step(chain, support, clearance, target, options, mask, st: _State) -> _Stat
                                                     jnp.where(mask, a_dx, 0.0), tau))
 
     def inside(alpha):
-        c_new = _inequalities(chain, support, clearance, st.x + alpha * dx)
+        c_new = _inequalities(chain, support, floor, st.x + alpha * dx)
         return jnp.all(jnp.where(mask, c_new > 0, True))
 
-    alpha, _ = jax.lax.while_loop(lambda s: ~inside(s[0]) & (s[1] < BACKTRACK),
-                                  lambda s: (0.5 * s[0], s[1] + 1), (alpha, 0))
+    alpha = halve_until(alpha, inside)
     ok = inside(alpha)
     alpha_z = fraction_to_boundary(jnp.where(mask, st.z, 1.0), dz, tau)
     x, lam = st.x + alpha * dx, st.lam + alpha * dlam
     z_new = clip_multipliers(st.z + alpha_z * dz, mu, jnp.where(
-        mask, _inequalities(chain, support, clearance, x), 1.0), mask)
-    grad, _, h, _, c, _ = _derivatives(chain, support, clearance, target, x, lam, z_new)
+        mask, _inequalities(chain, support, floor, x), 1.0), mask)
+    grad, _, h, _, c, _ = _derivatives(chain, support, floor, target, x, lam, z_new)
     new = _State(x, lam, z_new, mu, _error(grad, h, z_new, c, mask, 0.0, reach), st.it + 1,
                  singular, st.active)
     usable = ok & all_finite(new.x, new.lam, new.z, new.res)
@@ -178,44 +167,43 @@ def _step(chain, support, clearance, target, options, mask, st: _State) -> _Stat
                                   st._replace(it=st.it + 1, singular=jnp.asarray(True)))
 
 
-def _second_order(chain, support, clearance, target, st, mask):
+def _second_order(chain, support, floor, target, st, mask):
     """Second-order test: the Hessian of L positive semidefinite (eigenvalues >= -STRICT_MIN)
     on the null space of J and of the active constraints' gradients (active: z_j > c_j)."""
-    _, hess, _, jac, c, a = _derivatives(chain, support, clearance, target, st.x, st.lam, st.z)
+    _, hess, _, jac, c, a = _derivatives(chain, support, floor, target, st.x, st.lam, st.z)
     active = mask & (st.z > c)
-    basis, null = _tangent(jnp.concatenate([jac, jnp.where(active[:, None], a, 0.0)]))
-    red = basis.T @ hess @ basis
-    red = jnp.where(null[:, None] & null[None, :], red, jnp.diag(jnp.where(null, 0.0, 1.0)))
-    return jnp.linalg.eigvalsh(red)[0] >= -STRICT_MIN
+    rows = jnp.concatenate([jac, jnp.where(active[:, None], a, 0.0)])
+    return tangent_min_eig(rows, hess) >= -STRICT_MIN
 
 
 def maxmin_solve(chain: SpatialChain, support: SupportPolygon, target, q0,
                  options: SolverOptions = MAXMIN_OPTIONS,
-                 clearance: float | None = None) -> MaxMinSolution:
+                 floor: float | None = None) -> MaxMinSolution:
     """One task (target (3,), start q0 (n,)) in one lax.while_loop; vmappable and jittable
-    (options and clearance static). q0 is moved strictly inside the joint limits first;
-    `clearance` (m) adds the floor constraints (module docstring)."""
+    (options static). q0 is moved strictly inside the joint limits
+    first; `floor` (a height y, m) keeps every joint origin above that plane (module
+    docstring)."""
     scale, reach = moment_scale(chain)
-    mask = _mask(chain, support, clearance)
+    mask = _mask(chain, support, floor)
     finite = all_finite(target, q0)
     q = _into_limits(chain, jnp.where(finite, q0, 0.0))
     target = jnp.where(finite, target, 0.0)
     x = jnp.concatenate([q, (jnp.min(edge_margins(chain, support, q)) / scale - START_GAP)[None]])
-    c = _inequalities(chain, support, clearance, x)
+    c = _inequalities(chain, support, floor, x)
     feasible = jnp.all(jnp.where(mask, c > 0, True))
     mu = jnp.asarray(MU0, q.dtype)
     z = jnp.where(mask & feasible, mu / c, 0.0)  # on the central path
     jac = jax.jacfwd(lambda q: forward_kinematics(chain, q))(q)
     # least-squares lam for grad L = 0 on q's rows: J^T lam = (A^T z)_q
-    a = jax.jacfwd(lambda x: _inequalities(chain, support, clearance, x))(x)
+    a = jax.jacfwd(lambda x: _inequalities(chain, support, floor, x))(x)
     lam = jnp.linalg.solve(jac @ jac.T + 1e-14 * jnp.eye(3), jac @ (a.T @ z)[:-1])
-    grad, _, h, _, c, _ = _derivatives(chain, support, clearance, target, x, lam, z)
+    grad, _, h, _, c, _ = _derivatives(chain, support, floor, target, x, lam, z)
     st = _State(x, lam, z, mu, _error(grad, h, z, c, mask, 0.0, reach), jnp.asarray(0),
                 jnp.asarray(False), finite & target_reachable(chain, target) & feasible)
     st = jax.lax.while_loop(
         lambda s: s.active & (s.res > options.tol) & (s.it < options.max_iter) & ~s.singular,
-        lambda s: _step(chain, support, clearance, target, options, mask, s), st)
-    minimum = _second_order(chain, support, clearance, target, st, mask)
+        lambda s: _step(chain, support, floor, target, options, mask, s), st)
+    minimum = _second_order(chain, support, floor, target, st, mask)
     status = classify(finite, target_reachable(chain, target),
                       jnp.isfinite(st.res) & all_finite(st.x), st.singular,
                       st.active & (st.res <= options.tol), minimum)
@@ -234,20 +222,20 @@ def best_maxmin(solutions: MaxMinSolution) -> MaxMinSolution:
     return jax.tree_util.tree_map(lambda v: v[i], solutions)
 
 
-@jax.jit(static_argnames=("n_seeds", "options", "clearance"))
-def _multistart(chain, support, targets, key, n_seeds, options, clearance):
+@jax.jit(static_argnames=("n_seeds", "options"))
+def _multistart(chain, support, targets, key, n_seeds, options, floor):
     def one(target):
         q0 = jax.vmap(_project, (None, None, 0))(chain, target,
                                                  random_postures(chain, key, n_seeds))
         sols = jax.vmap(maxmin_solve, (None, None, None, 0, None, None))(
-            chain, support, target, q0, options, clearance)
+            chain, support, target, q0, options, floor)
         return best_maxmin(sols)
     return jax.vmap(one)(targets)
 
 
 def maxmin_multistart(chain: SpatialChain, support: SupportPolygon, targets, *,
                       n_seeds: int = 64, seed: int = 0, options: SolverOptions = MAXMIN_OPTIONS,
-                      clearance: float | None = None) -> MaxMinSolution:
+                      floor: float | None = None) -> MaxMinSolution:
     """Global reference for targets (T, 3): `maxmin_solve` from n_seeds random postures
     projected onto each target (spatial/newton.py's multistart seeds), the largest converged
     smallest margin per target."""
@@ -256,5 +244,6 @@ def maxmin_multistart(chain: SpatialChain, support: SupportPolygon, targets, *,
         raise ValueError(f"targets: expected shape (T, 3), got {targets.shape}")
     if n_seeds < 1:
         raise ValueError(f"n_seeds: need at least 1, got {n_seeds}")
+    floor = None if floor is None else jnp.asarray(floor, dtype=targets.dtype)
     return _multistart(chain, support, targets, jax.random.PRNGKey(seed), n_seeds, options,
-                       clearance)
+                       floor)

@@ -72,13 +72,13 @@ import jax.numpy as jnp
 from ..core.angles import wrap_angle
 from ..core.batching import Kernel, chunked, solve_batch
 from ..core.interior import (ACTIVE_TOL, active_in_limits, boundary_tau, clip_multipliers,
-                             fraction_to_boundary, free_joints, into_box, next_barrier,
-                             uniform_in_limits)
+                             fraction_to_boundary, free_joints, halve_until, into_box,
+                             next_barrier, uniform_in_limits)
 from ..core.selection import best_candidate, best_of
 from ..core.solution import (MULTISTART_OPTIONS, Solution, SolverOptions, all_finite, classify)
 from .chain import SpatialChain
-from .problem import (TippingAxis, lagrangian_derivatives, lateral_axis, moment_scale,
-                      multiplier_estimate, target_reachable, tilting_moment)
+from .problem import (TippingAxis, joint_frames, lagrangian_derivatives, lateral_axis,
+                      moment_scale, multiplier_estimate, target_reachable, tilting_moment)
 
 INERTIA_SHIFT = 1e-2  # smallest Hessian shift of the inertia correction, times moment_scale
 STRICT_MIN = 1e-9     # smallest reduced-Hessian eigenvalue of a strict minimum, x moment_scale
@@ -86,6 +86,7 @@ FLAT_TOL = 1e-9       # a joint is flat where |J col| <= FLAT_TOL reach and |H c
                       # <= FLAT_TOL moment_scale (at least FLAT_EPS float eps: float32)
 FLAT_EPS = 64.0
 SINGULAR_TOL = 1e-10  # J lost rank: min |R_kk| <= SINGULAR_TOL max |R_kk| (R of the QR of J^T)
+NULL_TOL = 1e-10     # singular values below NULL_TOL x the largest span a null space
 SOLVE_TOL = 1e-8      # relative KKT residual of a step above which the solve counts as failed
 SOLVE_EPS = 100.0     # ... and at least SOLVE_EPS float eps (float32: 1.2e-5)
 MARGIN = SolverOptions.margin  # starts move at least min(MARGIN, (hi - lo) / 4) inside, rad
@@ -105,7 +106,8 @@ class _State(NamedTuple):
 
     q: jax.Array         # (n,) joint angles, strictly inside the limits
     lam: jax.Array       # (3,) multipliers of h
-    z: jax.Array         # (2n,) multipliers of c >= 0 ([lower; upper]; 0 where unset or flat)
+    z: jax.Array         # (2n,) multipliers of c >= 0 ([lower; upper]; 0 where unset or flat),
+                         # (3n,) with the floor rows after them
     mu_rel: jax.Array    # () barrier parameter / moment_scale
     grad: jax.Array      # (n,) grad_q L at (q, lam), without the barrier
     hess: jax.Array      # (n, n) its Hessian
@@ -119,22 +121,57 @@ class _State(NamedTuple):
 
 
 # ----------------------------------------------------------------------------- limits
-def _bounds(chain):
-    """b (2n,) and the finite mask (2n,) of the slacks c = [q; -q] - b = [q - lo; hi - q]."""
+def _bounds(chain, floor=None):
+    """b (2n,), the mask (2n,) of the slacks c = [q; -q] - b = [q - lo; hi - q] (finite
+    bounds) and the floor height; with a floor the mask has n more entries, the joint
+    origins' heights above it (`_slack`)."""
     lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
     mask = jnp.concatenate([jnp.isfinite(lo), jnp.isfinite(hi)])
-    return jnp.where(mask, jnp.concatenate([lo, -hi]), 0.0), mask
+    b = jnp.where(mask, jnp.concatenate([lo, -hi]), 0.0)
+    if floor is not None:
+        mask = jnp.concatenate([mask, jnp.ones(chain.n, bool)])
+    return b, mask, floor
 
 
-def _slack(q, b, mask):
-    """c (2n,); 1 where a bound is unset, so that masked terms stay finite."""
-    return jnp.where(mask, jnp.concatenate([q, -q]) - b, 1.0)
+def _slack(chain, q, bounds, mask):
+    """c (2n,), with the floor [c; y_j(q) - floor] (3n,); 1 where a bound is unset, so that
+    masked terms stay finite."""
+    b, _, floor = bounds
+    c = jnp.concatenate([q, -q]) - b
+    if floor is not None:
+        c = jnp.concatenate([c, _heights(chain, q) - floor])
+    return jnp.where(mask, c, 1.0)
 
 
-def _bound_force(v):
-    """G^T v for G = [I; -I]: lower minus upper entries, (n,)."""
-    n = v.shape[0] // 2
-    return v[:n] - v[n:]
+def _bound_force(v, rows=None):
+    """G^T v for G = [I; -I] (lower minus upper entries), with the floor G = [I; -I; A_f],
+    A_f = `rows` (n, n) the heights' Jacobian; (n,)."""
+    n = v.shape[0] // 2 if rows is None else v.shape[0] // 3
+    force = v[:n] - v[n:2 * n]
+    return force if rows is None else force + rows.T @ v[2 * n:]
+
+
+def _bound_step(dq, rows=None):
+    """G dq, (2n,) or (3n,)."""
+    step = jnp.concatenate([dq, -dq])
+    return step if rows is None else jnp.concatenate([step, rows @ dq])
+
+
+# ----------------------------------------------------------------------------- the floor
+def _heights(chain, q):
+    """The joint origins' heights y_j(q) in the base frame, (n,) m."""
+    return joint_frames(chain, q)[1][:, 1]
+
+
+def _floor_rows(chain, q, floor):
+    """A_f = dy/dq (n, n), or None without a floor."""
+    return None if floor is None else jax.jacfwd(lambda q: _heights(chain, q))(q)
+
+
+def _floor_curvature(chain, q, z_f):
+    """sum_j z_j d^2 y_j / dq^2 (n, n): the floor rows' term of the barrier Lagrangian's
+    Hessian (L - z^T c)."""
+    return jax.hessian(lambda q: jnp.dot(z_f, _heights(chain, q)))(q)
 
 
 def _into_limits(chain, q):
@@ -341,18 +378,21 @@ def _reduce(jac, w):
 
 
 # ----------------------------------------------------------------------------- the loop
-def _errors(chain, grad, h, z, slack, mask, mu):
+def _errors(chain, grad, h, z, slack, mask, mu, rows=None):
     """Scaled KKT error of the barrier problem at mu; at mu = 0 of the limited problem, which
     without a finite limit is the residual of eq 7 (max |grad L| / moment_scale, |h| / reach)."""
     scale, reach = moment_scale(chain)
-    base = jnp.maximum(jnp.max(jnp.abs(grad - _bound_force(z))) / scale,
+    base = jnp.maximum(jnp.max(jnp.abs(grad - _bound_force(z, rows))) / scale,
                        jnp.max(jnp.abs(h)) / reach)
     return jnp.maximum(base, jnp.max(jnp.where(mask, jnp.abs(z * slack - mu), 0.0)) / scale)
 
 
 def _task_mask(mask, flat):
-    """The bounds the barrier sees: the finite ones, less those of flat (frozen) joints."""
-    return mask & ~jnp.concatenate([flat, flat])
+    """The bounds the barrier sees: the finite ones, less those of flat (frozen) joints (and
+    every floor row)."""
+    floor_rows = mask.shape[0] - 2 * flat.shape[0]
+    return mask & ~jnp.concatenate([flat, flat] + ([jnp.zeros(floor_rows, bool)]
+                                                   if floor_rows else []))
 
 
 def _step(chain, target, axis, options, bounds, st: _State) -> _State:
@@ -367,18 +407,22 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     s = 0 and the step is plain Newton (quadratic convergence). Without it Newton from random
     11-joint postures ends on saddles almost every time. Flat joints are held (`_freeze`)."""
     n = chain.n
-    b, mask = bounds
+    _, mask, floor = bounds
     mask = _task_mask(mask, st.flat)
     scale_m, _ = moment_scale(chain)
     dtype = st.q.dtype
-    slack = _slack(st.q, b, mask)
+    slack = _slack(chain, st.q, bounds, mask)
+    rows = _floor_rows(chain, st.q, floor)
     # barrier update (Fiacco-McCormick, core.interior.next_barrier): the subproblem at mu is solved to 10 mu
     mu_rel = next_barrier(st.mu_rel, _errors(chain, st.grad, st.h, st.z, slack, mask,
-                                             st.mu_rel * scale_m), options.tol)
+                                             st.mu_rel * scale_m, rows), options.tol)
     mu = mu_rel * scale_m
     sigma = jnp.where(mask, st.z / slack, 0.0)
-    w = st.hess + jnp.diag(sigma[:n] + sigma[n:])  # G^T diag(z/c) G
-    g = st.grad - _bound_force(jnp.where(mask, mu / slack, 0.0))
+    w = st.hess + jnp.diag(sigma[:n] + sigma[n:2 * n])  # G^T diag(z/c) G
+    if floor is not None:  # the floor rows: A_f^T diag(z/c) A_f and -sum z_j d^2 y_j
+        w = w + rows.T @ (sigma[2 * n:, None] * rows) - _floor_curvature(chain, st.q,
+                                                                          st.z[2 * n:])
+    g = st.grad - _bound_force(jnp.where(mask, mu / slack, 0.0), rows)
     w, g, jac = _freeze(st.flat, scale_m, w, g, st.jac)
     refl, r, m_full = _reduce(jac, w)
     gq = _apply_qt(refl, g)
@@ -410,20 +454,23 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     singular = (jnp.min(rdiag) <= SINGULAR_TOL * jnp.max(rdiag)) | bad_solve \
         | ~jnp.all(jnp.isfinite(dq)) | ~jnp.all(jnp.isfinite(dlam))
     dq, dlam = jnp.where(singular, 0.0, dq), jnp.where(singular, 0.0, dlam)
-    g_dq = jnp.where(mask, jnp.concatenate([dq, -dq]), 0.0)
+    g_dq = jnp.where(mask, _bound_step(dq, rows), 0.0)
     dz = jnp.where(mask, mu / slack - st.z - sigma * g_dq, 0.0)
     tau = boundary_tau(mu_rel)
     alpha = jnp.minimum(1.0, options.max_step / jnp.maximum(jnp.max(jnp.abs(dq)),
                                                           jnp.finfo(dq.dtype).tiny))
     alpha = jnp.minimum(alpha, fraction_to_boundary(slack, g_dq, tau))
+    if floor is not None:  # the heights are nonlinear in q: halve until above the floor
+        alpha = halve_until(alpha, lambda a: jnp.all(
+            _slack(chain, st.q + a * dq, bounds, mask) > 0))
     alpha_z = fraction_to_boundary(jnp.where(mask, st.z, 1.0), dz, tau)
     q, lam = st.q + alpha * dq, st.lam + alpha * dlam
-    slack = _slack(q, b, mask)
+    slack = _slack(chain, q, bounds, mask)
     z = clip_multipliers(st.z + alpha_z * dz, mu, slack, mask)
     grad, hess, h, jac = lagrangian_derivatives(chain, q, lam, target, axis)
     new = _State(q, lam, z, mu_rel, grad, hess, h, jac,
-                 _errors(chain, grad, h, z, slack, mask, 0.0), st.it + 1, singular, st.active,
-                 st.flat)
+                 _errors(chain, grad, h, z, slack, mask, 0.0, _floor_rows(chain, q, floor)),
+                 st.it + 1, singular, st.active, st.flat)
     # The fraction-to-boundary rule keeps c > 0 in exact arithmetic only: where the limits
     # block the target, the iterate presses into them geometrically (c / 100 a step at
     # tau = 0.99) while lam and z grow, until q + alpha dq rounds onto the bound (c = 0,
@@ -440,16 +487,19 @@ def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
     q = _into_limits(chain, jnp.where(finite, q0, 0.0))  # keep NaNs out of the (idle) loop
     lam = jnp.where(finite, lam0, 0.0)
     target = jnp.where(finite, target, 0.0)
-    b, mask = bounds
+    _, mask, floor = bounds
     grad, hess, h, jac = lagrangian_derivatives(chain, q, lam, target, axis)
     flat = _flat(chain, grad, hess, jac)
     mask = _task_mask(mask, flat)
-    slack = _slack(q, b, mask)
+    slack = _slack(chain, q, bounds, mask)
     mu_rel = jnp.asarray(MU0, q.dtype)
     z = jnp.where(mask, mu_rel * moment_scale(chain)[0] / slack, 0.0)  # on the central path
-    return _State(q, lam, z, mu_rel, grad, hess, h, jac,
-                  _errors(chain, grad, h, z, slack, mask, 0.0), jnp.asarray(0),
-                  jnp.asarray(False), finite & target_reachable(chain, target), flat)
+    res = _errors(chain, grad, h, z, slack, mask, 0.0, _floor_rows(chain, q, floor))
+    active = finite & target_reachable(chain, target)
+    if floor is not None:  # a start on or below the floor cannot enter the barrier
+        active = active & jnp.all(slack > 0)
+    return _State(q, lam, z, mu_rel, grad, hess, h, jac, res, jnp.asarray(0),
+                  jnp.asarray(False), active, flat)
 
 
 def _second_order(hess, jac, fixed, scale, floor):
@@ -469,6 +519,19 @@ def _second_order(hess, jac, fixed, scale, floor):
     return _cholesky(m_full[3:, 3:] - floor * jnp.eye(m, dtype=hess.dtype))[1]
 
 
+def tangent_min_eig(rows, hess, null_tol: float = NULL_TOL):
+    """Smallest eigenvalue of hess (m, m) on the null space of rows (r, m), by an SVD: the
+    right singular vectors whose singular value is at most null_tol times the largest (or
+    1) span it; 1 where that space is empty. The second-order test of general inequality
+    constraints, whose active rows are not single joints (`_second_order`)."""
+    _, sv, vt = jnp.linalg.svd(rows, full_matrices=True)
+    sv = jnp.concatenate([sv, jnp.zeros(vt.shape[0] - sv.shape[0], sv.dtype)])
+    null = sv <= null_tol * jnp.maximum(sv[0], 1.0)
+    red = vt @ hess @ vt.T
+    red = jnp.where(null[:, None] & null[None, :], red, jnp.diag(jnp.where(null, 0.0, 1.0)))
+    return jnp.linalg.eigvalsh(red)[0]
+
+
 def _running(st: _State, options: SolverOptions, cap) -> jax.Array:
     return st.active & (st.res > options.tol) & (st.it < cap) & ~st.singular \
         & jnp.isfinite(st.res)
@@ -478,12 +541,18 @@ def _finish(chain, target, q0, lam0, st: _State, options, axis, bounds) -> Solut
     """Status (as `core.solution.Status`) and the returned posture of a finished loop."""
     finite = all_finite(target, q0, lam0)
     scale, _ = moment_scale(chain)
-    b, mask = bounds
+    n, (_, mask, floor) = chain.n, bounds
     mask = _task_mask(mask, st.flat)
-    limit_active = mask & (st.z / scale > _slack(st.q, b, mask))  # as planar/limits.py
+    limit_active = mask & (st.z / scale > _slack(chain, st.q, bounds, mask))  # planar/limits.py
     flat = st.flat & _flat(chain, st.grad, st.hess, st.jac)
-    fixed = limit_active[:chain.n] | limit_active[chain.n:] | flat
-    strict = _second_order(st.hess, st.jac, fixed, scale, STRICT_MIN * scale)
+    fixed = limit_active[:n] | limit_active[n:2 * n] | flat
+    if floor is None:
+        strict = _second_order(st.hess, st.jac, fixed, scale, STRICT_MIN * scale)
+    else:  # on the null space of J, of the fixed joints' rows and of the floor's active rows
+        hess = st.hess - _floor_curvature(chain, st.q, st.z[2 * n:])
+        rows = jnp.concatenate([st.jac, jnp.diag(fixed.astype(hess.dtype)), jnp.where(
+            limit_active[2 * n:, None], _floor_rows(chain, st.q, floor), 0.0)])
+        strict = tangent_min_eig(rows, hess) > STRICT_MIN * scale
     status = classify(finite, target_reachable(chain, target),
                       jnp.isfinite(st.res) & jnp.all(jnp.isfinite(st.q)), st.singular,
                       st.res <= options.tol, strict)
@@ -492,10 +561,10 @@ def _finish(chain, target, q0, lam0, st: _State, options, axis, bounds) -> Solut
 
 
 def kernel(chain: SpatialChain, options: SolverOptions = SolverOptions(),
-           axis: TippingAxis | None = None) -> Kernel:
-    """One task's loop for `core.batching` (chain, options and axis bound)."""
+           axis: TippingAxis | None = None, floor=None) -> Kernel:
+    """One task's loop for `core.batching` (chain, options, axis and floor bound)."""
     axis = lateral_axis() if axis is None else axis
-    bounds = _bounds(chain)
+    bounds = _bounds(chain, floor)
 
     def iterate(target, st, cap):
         return jax.lax.while_loop(lambda s: _running(s, options, cap),
@@ -510,36 +579,38 @@ def kernel(chain: SpatialChain, options: SolverOptions = SolverOptions(),
 
 
 def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions = SolverOptions(),
-                 axis: TippingAxis | None = None) -> Solution:
+                 axis: TippingAxis | None = None, floor=None) -> Solution:
     """One task (target (3,), start q0 (n,), lam0 (3,)) in one lax.while_loop; vmappable;
     for large batches `newton_solve_batch` avoids waiting on the slowest lane.
 
     Within `chain.joint_limits` (module docstring; `without_limits` drops them): q0 is first
     moved strictly inside. Status semantics as `core.solution.Status`, CONVERGED also where flat
     joints make the minimum non-strict (module docstring); q is returned with its unlimited
-    joints wrapped to [-pi, pi) and its limited ones within [lo, hi]."""
-    return kernel(chain, options, axis).solve(target, q0, lam0)
+    joints wrapped to [-pi, pi) and its limited ones within [lo, hi]. With `floor` (a
+    height y in the base frame) every joint origin stays above that plane (module
+    docstring)."""
+    return kernel(chain, options, axis, floor).solve(target, q0, lam0)
 
 
 def newton_solve_batch(chain: SpatialChain, targets, q0, lam0,
                        options: SolverOptions = SolverOptions(), axis: TippingAxis | None = None,
                        first_pass: int = FIRST_PASS, block: int = BLOCK,
-                       tail_step: int | None = TAIL_STEP) -> Solution:
+                       tail_step: int | None = TAIL_STEP, floor=None) -> Solution:
     """`vmap(newton_solve)` over tasks (B, 3), starts (B, n) and (B, 3), with the same
     per-task results, but without running every lane to the slowest one
     (`core.batching.solve_batch`: a capped first pass, then only the unfinished lanes)."""
-    return solve_batch(kernel(chain, options, axis), targets, q0, lam0, first_pass,
+    return solve_batch(kernel(chain, options, axis, floor), targets, q0, lam0, first_pass,
                        block=block, tail_step=tail_step)
 
 
 def solve_candidates(chain: SpatialChain, targets, q0, lam0, options: SolverOptions,
-                     axis: TippingAxis | None = None) -> Solution:
+                     axis: TippingAxis | None = None, floor=None) -> Solution:
     """Newton from every start (T, C, n), (T, C, 3) of every target (T, 3) as one flat batch
     (`newton_solve_batch`); per target the lowest-eta converged strict minimum
     (`best_candidate`)."""
     t, c, n = q0.shape
     flat = newton_solve_batch(chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
-                              lam0.reshape(t * c, 3), options, axis)
+                              lam0.reshape(t * c, 3), options, axis, floor=floor)
     return best_candidate(jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat))
 
 
@@ -567,34 +638,37 @@ def random_postures(chain: SpatialChain, key, n_seeds: int):
     return uniform_in_limits(key, chain.joint_limits, n_seeds)
 
 
-def _multistart_one(chain, target, key, n_seeds, options, axis):
+def _multistart_one(chain, target, key, n_seeds, options, axis, floor):
     q0 = jax.vmap(_project, (None, None, 0))(chain, target, random_postures(chain, key, n_seeds))
     lam0 = jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0, axis)
-    sols = jax.vmap(newton_solve, (None, None, 0, 0, None, None))(chain, target, q0, lam0,
-                                                                  options, axis)
+    sols = jax.vmap(newton_solve, (None, None, 0, 0, None, None, None))(
+        chain, target, q0, lam0, options, axis, floor)
     return best_of(sols)
 
 
 @jax.jit(static_argnames=("n_seeds", "options"))
-def _multistart_batch(chain, targets, key, n_seeds, options, axis):
-    return jax.vmap(_multistart_one, (None, 0, None, None, None, None))(
-        chain, targets, key, n_seeds, options, axis)
+def _multistart_batch(chain, targets, key, n_seeds, options, axis, floor):
+    return jax.vmap(_multistart_one, (None, 0, None, None, None, None, None))(
+        chain, targets, key, n_seeds, options, axis, floor)
 
 
 def multistart_solve(chain: SpatialChain, targets, *, n_seeds: int = 128, seed: int = 0,
                      options: SolverOptions = MULTISTART_OPTIONS, chunk: int = 8,
-                     progress: bool = False, axis: TippingAxis | None = None) -> Solution:
+                     progress: bool = False, axis: TippingAxis | None = None,
+                     floor=None) -> Solution:
     """Global reference for targets (T, 3), in chunks of `chunk` tasks (NumPy): random
     postures, DLS projection, Newton; the lowest-eta converged minimum wins, within the joint
-    limits (seeds, projection and Newton stay inside them). Every task uses the same seed
-    stream, so a task's result does not depend on its batch."""
+    limits (seeds, projection and Newton stay inside them) and above `floor` where given
+    (seeds with a joint on or below it are left out). Every task uses the same seed stream,
+    so a task's result does not depend on its batch."""
     targets = check_targets(targets)
     if n_seeds < 1:
         raise ValueError(f"n_seeds: need at least 1, got {n_seeds}")
     axis = lateral_axis() if axis is None else axis
     key = jax.random.PRNGKey(seed)
-    return chunked(lambda t: _multistart_batch(chain, t, key, n_seeds, options, axis), targets,
-                   chunk, progress)
+    floor = None if floor is None else jnp.asarray(floor, dtype=targets.dtype)
+    return chunked(lambda t: _multistart_batch(chain, t, key, n_seeds, options, axis, floor),
+                   targets, chunk, progress)
 
 
 def check_targets(targets):

@@ -31,6 +31,16 @@ limits keep their start. Unset bounds are masked: their slack is 1 and their z, 
 and step bound are exactly 0 (or 1), so on a chain without a finite limit every iterate is the
 unlimited Newton iterate, bit for bit.
 
+The floor (`floor=`, a height y in the base frame; None: none). Every joint origin stays
+above the plane: c_f = y_j(q) - floor >= 0 are rows of the same slack vector after the
+bounds, G = [I; -I; A_f] with A_f = dy/dq, so the same barrier, multipliers, fraction-to-
+boundary rule and barrier update serve them; their curvature -sum z_j d^2 y_j joins the
+Hessian, and since y is nonlinear in q the step is also halved until every row stays positive
+(`core.interior.halve_until`). A start with a joint on or below the plane cannot enter the
+barrier: the task ends at 0 iterations as max_iter. The second-order test runs on the null
+space of J, the fixed joints' rows and the active floor rows (`tangent_min_eig`). Without a
+floor (the static default) the loop traces to the same program as before, bit for bit.
+
 Flat joints (docs/urdf.md). A wrist that rolls about an axis through the
 tip and through its link's COM moves neither the tip nor eta: L does not depend on that joint
 at all, the reduced Hessian has an exact zero eigenvalue at every KKT point, and every

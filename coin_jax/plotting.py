@@ -267,6 +267,29 @@ def plot_mobile_timeseries(adapted, baseline, delta_eta: float, path: str | Path
                        (norm(adapted.base_accel), "|base acceleration| [m/s^2]", 0.8)], path)
 
 
+def plot_edge_margins(margins: dict, path: str | Path, title: str = "") -> None:
+    """Every edge's stability margin (kg m) for several postures: {label: (K,)}, grouped
+    bars per edge, the smallest margin of each posture as a dashed line."""
+    labels = list(margins)
+    k = len(next(iter(margins.values())))
+    width = 0.8 / len(labels)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, label in enumerate(labels):
+        m = np.asarray(margins[label])
+        bars = ax.bar(np.arange(k) + (i - (len(labels) - 1) / 2) * width, m, width,
+                      label=f"{label} (smallest {np.min(m):.2f})")
+        ax.axhline(np.min(m), color=bars.patches[0].get_facecolor(), ls="--", lw=0.8)
+    ax.set_xticks(np.arange(k), [f"edge {e}" for e in range(k)])
+    ax.set_ylabel("stability margin [kg m]")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def plot_spatial_tracking(chain, points, track, path: str | Path, every: int = 25,
                           title: str = "") -> None:
     """Fig 7: a spatial arm tracking a 3-D trajectory (every `every`-th posture drawn), and

@@ -18,7 +18,8 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(p.name for p in NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 EXPECTED = ["01_planar_coin.ipynb", "02_convexity_audit.ipynb", "03_spatial_knot.ipynb",
-            "04_adaptive_manipulation.ipynb", "05_scale.ipynb"]
+            "04_adaptive_manipulation.ipynb", "05_scale.ipynb", "06_mobile_tipover.ipynb"]
+NEEDS_ROBOTS = {"06_mobile_tipover.ipynb"}  # example-robot-data (the `robots` extra)
 CELL_TIMEOUT_S = 600
 
 import nbformat  # noqa: E402  (the `test` extra)
@@ -42,9 +43,12 @@ def test_notebook_is_stored_without_outputs(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", NOTEBOOKS)
-def test_notebook_runs(name, tmp_path, monkeypatch):
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.robots) if n in NEEDS_ROBOTS
+                                  else n for n in NOTEBOOKS])
+def test_notebook_runs(name, tmp_path, monkeypatch, request):
     import nbclient
+    if name in NEEDS_ROBOTS:  # skips (or fails under CI) where the robot data is missing
+        request.getfixturevalue("example_robot")("tiago_pro")
     figures = tmp_path / "figures"
     monkeypatch.setenv("COIN_JAX_FIGURES", str(figures))
     monkeypatch.setenv("MPLBACKEND", "Agg")

@@ -49,7 +49,7 @@ from ..core.interior import (boundary_tau, clip_multipliers, fraction_to_boundar
 from ..core.solution import SolverOptions, Status, all_finite, classify
 from ..spatial.chain import SpatialChain
 from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, _heights, _into_limits,
-                              _project, random_postures, tangent_min_eig)
+                              multistart_seeds, tangent_min_eig)
 from ..spatial.problem import forward_kinematics, moment_scale, target_reachable, tilting_moment
 from .support import SupportPolygon, edge_axes
 
@@ -106,16 +106,19 @@ def _mask(chain, support, floor):
     return jnp.concatenate([jnp.isfinite(lo), jnp.isfinite(hi), jnp.ones(rest, bool)])
 
 
-def _derivatives(chain, support, floor, target, x, lam, z):
-    """grad L (n + 1,) and its Hessian (without the barrier), h (3,), J (3, n + 1), c, A."""
-    def ell(x):
-        return -x[-1] + jnp.dot(lam, forward_kinematics(chain, x[:-1])) \
-            - jnp.dot(z, _inequalities(chain, support, floor, x))
-
-    fk = lambda x: forward_kinematics(chain, x[:-1])  # noqa: E731
+def _first_order(chain, support, floor, target, x, lam, z):
+    """grad L (n + 1,) (without the barrier), h (3,), J (3, n + 1), c (k,) and A = dc/dx."""
+    jac = jax.jacfwd(lambda x: forward_kinematics(chain, x[:-1]))(x)
     c = _inequalities(chain, support, floor, x)
     a = jax.jacfwd(lambda x: _inequalities(chain, support, floor, x))(x)
-    return (jax.grad(ell)(x), jax.hessian(ell)(x), target - fk(x), jax.jacfwd(fk)(x), c, a)
+    grad = jnp.zeros_like(x).at[-1].set(-1.0) + jac.T @ lam - a.T @ z
+    return grad, target - forward_kinematics(chain, x[:-1]), jac, c, a
+
+
+def _hessian(chain, support, floor, x, lam, z):
+    """The Hessian of L = -t + lam^T FK - z^T c (the constant lam^T P left out), (n+1, n+1)."""
+    return jax.hessian(lambda x: jnp.dot(lam, forward_kinematics(chain, x[:-1]))
+                       - jnp.dot(z, _inequalities(chain, support, floor, x)))(x)
 
 
 def _error(grad, h, z, c, mask, mu, reach):
@@ -127,8 +130,8 @@ def _step(chain, support, floor, target, options, mask, st: _State) -> _State:
     """One primal-dual step (module docstring)."""
     n1 = st.x.shape[0]
     _, reach = moment_scale(chain)
-    grad, hess, h, jac, c, a = _derivatives(chain, support, floor, target, st.x, st.lam,
-                                            st.z)
+    grad, h, jac, c, a = _first_order(chain, support, floor, target, st.x, st.lam, st.z)
+    hess = _hessian(chain, support, floor, st.x, st.lam, st.z)
     mu = next_barrier(st.mu, _error(grad, h, st.z, c, mask, st.mu, reach), options.tol)
     sigma = jnp.where(mask, st.z / c, 0.0)
     w = hess + a.T @ (sigma[:, None] * a)
@@ -159,7 +162,7 @@ def _step(chain, support, floor, target, options, mask, st: _State) -> _State:
     x, lam = st.x + alpha * dx, st.lam + alpha * dlam
     z_new = clip_multipliers(st.z + alpha_z * dz, mu, jnp.where(
         mask, _inequalities(chain, support, floor, x), 1.0), mask)
-    grad, _, h, _, c, _ = _derivatives(chain, support, floor, target, x, lam, z_new)
+    grad, h, _, c, _ = _first_order(chain, support, floor, target, x, lam, z_new)
     new = _State(x, lam, z_new, mu, _error(grad, h, z_new, c, mask, 0.0, reach), st.it + 1,
                  singular, st.active)
     usable = ok & all_finite(new.x, new.lam, new.z, new.res)
@@ -170,7 +173,8 @@ def _step(chain, support, floor, target, options, mask, st: _State) -> _State:
 def _second_order(chain, support, floor, target, st, mask):
     """Second-order test: the Hessian of L positive semidefinite (eigenvalues >= -STRICT_MIN)
     on the null space of J and of the active constraints' gradients (active: z_j > c_j)."""
-    _, hess, _, jac, c, a = _derivatives(chain, support, floor, target, st.x, st.lam, st.z)
+    _, _, jac, c, a = _first_order(chain, support, floor, target, st.x, st.lam, st.z)
+    hess = _hessian(chain, support, floor, st.x, st.lam, st.z)
     active = mask & (st.z > c)
     rows = jnp.concatenate([jac, jnp.where(active[:, None], a, 0.0)])
     return tangent_min_eig(rows, hess) >= -STRICT_MIN
@@ -193,11 +197,11 @@ def maxmin_solve(chain: SpatialChain, support: SupportPolygon, target, q0,
     feasible = jnp.all(jnp.where(mask, c > 0, True))
     mu = jnp.asarray(MU0, q.dtype)
     z = jnp.where(mask & feasible, mu / c, 0.0)  # on the central path
-    jac = jax.jacfwd(lambda q: forward_kinematics(chain, q))(q)
+    _, _, jac, _, a = _first_order(chain, support, floor, target, x, jnp.zeros(3, q.dtype), z)
     # least-squares lam for grad L = 0 on q's rows: J^T lam = (A^T z)_q
-    a = jax.jacfwd(lambda x: _inequalities(chain, support, floor, x))(x)
-    lam = jnp.linalg.solve(jac @ jac.T + 1e-14 * jnp.eye(3), jac @ (a.T @ z)[:-1])
-    grad, _, h, _, c, _ = _derivatives(chain, support, floor, target, x, lam, z)
+    jac_q = jac[:, :-1]
+    lam = jnp.linalg.solve(jac_q @ jac_q.T + 1e-14 * jnp.eye(3), jac_q @ (a.T @ z)[:-1])
+    grad, h, _, c, _ = _first_order(chain, support, floor, target, x, lam, z)
     st = _State(x, lam, z, mu, _error(grad, h, z, c, mask, 0.0, reach), jnp.asarray(0),
                 jnp.asarray(False), finite & target_reachable(chain, target) & feasible)
     st = jax.lax.while_loop(
@@ -225,8 +229,7 @@ def best_maxmin(solutions: MaxMinSolution) -> MaxMinSolution:
 @jax.jit(static_argnames=("n_seeds", "options"))
 def _multistart(chain, support, targets, key, n_seeds, options, floor):
     def one(target):
-        q0 = jax.vmap(_project, (None, None, 0))(chain, target,
-                                                 random_postures(chain, key, n_seeds))
+        q0 = multistart_seeds(chain, target, key, n_seeds)
         sols = jax.vmap(maxmin_solve, (None, None, None, 0, None, None))(
             chain, support, target, q0, options, floor)
         return best_maxmin(sols)

@@ -627,9 +627,10 @@ def solve_candidates(chain: SpatialChain, targets, q0, lam0, options: SolverOpti
 # --------------------------------------------------------------------- multistart (II.E)
 
 
-def _project(chain, target, q, iterations: int = 25):
-    """Damped least-squares IK: pull a random posture towards the target before Newton,
-    each step clipped to the limits moved inside (`_inner_box`), so the seed stays inside."""
+def project_onto_target(chain: SpatialChain, target, q, iterations: int = 25):
+    """Damped least-squares IK from posture q (n,) towards the target (3,), each step clipped
+    to the limits moved inside (`_inner_box`), so the posture stays inside: the multistart
+    pulls its random seeds towards the target with it before Newton. No tipping model."""
     lo, hi = _inner_box(chain)
 
     def body(_, q):
@@ -648,8 +649,15 @@ def random_postures(chain: SpatialChain, key, n_seeds: int):
     return uniform_in_limits(key, chain.joint_limits, n_seeds)
 
 
+def multistart_seeds(chain: SpatialChain, target, key, n_seeds: int):
+    """The multistart's starts for one target (3,): `random_postures` pulled towards it by
+    `project_onto_target`, (n_seeds, n)."""
+    return jax.vmap(project_onto_target, (None, None, 0))(chain, target,
+                                                          random_postures(chain, key, n_seeds))
+
+
 def _multistart_one(chain, target, key, n_seeds, options, axis, floor):
-    q0 = jax.vmap(_project, (None, None, 0))(chain, target, random_postures(chain, key, n_seeds))
+    q0 = multistart_seeds(chain, target, key, n_seeds)
     lam0 = jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0, axis)
     sols = jax.vmap(newton_solve, (None, None, 0, 0, None, None, None))(
         chain, target, q0, lam0, options, axis, floor)

@@ -4,11 +4,15 @@ same epigraph problem from random starts drawn with another generator and seed."
 
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from slsqp_reference import REFERENCE_TOL, check_against_reference, loaded
 
 from coin_jax import mobile
+from coin_jax.core.solution import Status
+from coin_jax.spatial.problem import forward_kinematics
 
 DATA = Path(__file__).parent / "data"
 EXAMPLES = Path(__file__).parents[2] / "examples" / "robots"
@@ -40,3 +44,22 @@ def test_tiago_maxmin_matches_slsqp_multistart(example_robot):
     check_against_reference(chain, robot.support, targets, ours, 48, seed=1)
     two_smallest = np.sort(np.asarray(ours.margins[2]))[:2]
     assert two_smallest[1] - two_smallest[0] < REFERENCE_TOL
+
+
+def test_a_failing_task_is_a_status_and_leaves_the_others_alone():
+    """vmapped over [a good target, a NaN target, one out of reach]: the first converges to a
+    posture on the target whose smallest margin is the edge margins' minimum, the others end
+    nonfinite and unreachable, without an exception."""
+    robot = mobile.load_robot(DATA / "cart.json")
+    chain = loaded(robot, 3.0)
+    targets = jnp.array([[0.6, 0.6, 0.0], [np.nan, 0.6, 0.0], [5.0, 0.6, 0.0]])
+    q0 = jnp.array([0.0, 0.2, 0.2, 0.2])
+    sol = jax.jit(jax.vmap(lambda t: mobile.maxmin_solve(chain, robot.support, t, q0)))(targets)
+    assert [Status(int(s)) for s in sol.status] == \
+        [Status.CONVERGED, Status.NONFINITE, Status.UNREACHABLE]
+    np.testing.assert_allclose(forward_kinematics(chain, sol.q[0]), targets[0], atol=1e-9)
+    np.testing.assert_allclose(sol.margins[0], mobile.edge_margins(chain, robot.support,
+                                                                   sol.q[0]), atol=1e-12)
+    assert float(sol.margin[0]) == float(jnp.min(sol.margins[0]))
+    with pytest.raises(ValueError, match="targets: expected shape"):
+        mobile.maxmin_multistart(chain, robot.support, [0.6, 0.6, 0.0])

@@ -4,9 +4,11 @@
 edges (eq 20 generalised), and the smallest base move that restores every margin (eq 21
 generalised). `closed_loop`: the Fig 8 loop with a 3-D tip load, base repositioning in the
 floor plane and the inertial terms of eq 22-23 in 3-D, in one `lax.scan`, vmapped over
-what-if scenarios. The arm is any `spatial.SpatialChain` whose base carries the rest of the
-robot (`base_mass`, `base_com`); `robot` builds one, with its support polygon, from a URDF
-and a robot file (JSON); docs/mobile.md.
+what-if scenarios. `maxmin`: the posture that maximises the smallest margin over every edge
+(the epigraph by the interior point), optionally above the floor. The arm is any
+`spatial.SpatialChain` whose base carries the rest of the robot (`base_mass`, `base_com`);
+`robot` builds one, with its support polygon, from a URDF and a robot file (JSON);
+docs/mobile.md.
 """
 
 from .closed_loop import (Case, Scenario, Summary, Trajectory, centre_of_mass, initial_posture,

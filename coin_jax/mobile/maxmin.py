@@ -48,8 +48,8 @@ from ..core.interior import (boundary_tau, clip_multipliers, fraction_to_boundar
                              halve_until, next_barrier)
 from ..core.solution import SolverOptions, Status, all_finite, classify
 from ..spatial.chain import SpatialChain
-from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, _heights, _into_limits,
-                              multistart_seeds, tangent_min_eig)
+from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, _heights,
+                              _into_limits, multistart_seeds, tangent_min_eig)
 from ..spatial.problem import forward_kinematics, moment_scale, target_reachable, tilting_moment
 from .support import SupportPolygon, edge_axes
 
@@ -61,7 +61,7 @@ class MaxMinSolution(NamedTuple):
     """One task's result; every field has the batch shape in front."""
 
     q: jax.Array           # (..., n) joint angles, rad
-    lam: jax.Array         # (..., 3) multipliers of FK(q) = P (scaled by moment_scale)
+    lam: jax.Array         # (..., 3) multipliers of FK(q) = P (of the scaled objective -t)
     margin: jax.Array      # (...,) the smallest margin min_e margin_e(q), kg m
     margins: jax.Array     # (..., K) every edge's margin, kg m
     status: jax.Array      # (...,) int, a `Status`
@@ -184,9 +184,8 @@ def maxmin_solve(chain: SpatialChain, support: SupportPolygon, target, q0,
                  options: SolverOptions = MAXMIN_OPTIONS,
                  floor: float | None = None) -> MaxMinSolution:
     """One task (target (3,), start q0 (n,)) in one lax.while_loop; vmappable and jittable
-    (options static). q0 is moved strictly inside the joint limits
-    first; `floor` (a height y, m) keeps every joint origin above that plane (module
-    docstring)."""
+    (options static). q0 is moved strictly inside the joint limits first; `floor` (a height
+    y, m) keeps every joint origin above that plane (module docstring)."""
     scale, reach = moment_scale(chain)
     mask = _mask(chain, support, floor)
     finite = all_finite(target, q0)

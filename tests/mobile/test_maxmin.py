@@ -63,3 +63,20 @@ def test_a_failing_task_is_a_status_and_leaves_the_others_alone():
     assert float(sol.margin[0]) == float(jnp.min(sol.margins[0]))
     with pytest.raises(ValueError, match="targets: expected shape"):
         mobile.maxmin_multistart(chain, robot.support, [0.6, 0.6, 0.0])
+
+
+@pytest.mark.robots
+@pytest.mark.slow
+def test_tiago_pro_maxmin_matches_slsqp_multistart(example_robot):
+    """TIAGo Pro's left arm with 6 kg beyond the left edge (notebooks/06's task): the left and
+    the front edge share the smallest margin, as SLSQP from 48 uniform starts finds too. 128
+    seeds: 32 (jax key 0) stopped at a local optimum 0.053 kg m short of SLSQP's, 32 with key
+    1 at one 2.5e-4 short (its wrist has many nearly equal optima)."""
+    example_robot("tiago_pro")
+    robot = mobile.load_robot(EXAMPLES / "tiago_pro.json")
+    chain = loaded(robot, 6.0)
+    targets = [np.asarray(robot.arm.origin_xyz[0]) + np.array([0.3, -0.1, -0.65])]
+    ours = mobile.maxmin_multistart(chain, robot.support, targets, n_seeds=128, seed=0)
+    check_against_reference(chain, robot.support, targets, ours, 48, seed=1)
+    two_smallest = np.sort(np.asarray(ours.margins[0]))[:2]
+    assert two_smallest[1] - two_smallest[0] < REFERENCE_TOL

@@ -38,16 +38,30 @@ class Kernel(NamedTuple):
         return self.finish(target, q0, lam0, state)
 
 
+def map_blocks(fn: Callable, args, block: int):
+    """vmap(fn)(*args) over the leading axis, evaluated `block` rows at a time (`lax.map`
+    over blocks): a block's intermediates stay in cache, where one batch-wide vmap streams
+    every intermediate through memory (3-5x per row on a 2-core CPU for the spatial Newton
+    step and warm starts). Rows beyond a multiple of `block` are padded with copies of the
+    first row and dropped from the result."""
+    rows = jax.tree_util.tree_leaves(args)[0].shape[0]
+    block = max(1, min(block, rows))
+    pad = (-rows) % block
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.repeat(x[:1], pad, 0)]) if pad else x
+        return x.reshape(-1, block, *x.shape[1:])
+
+    out = jax.lax.map(lambda a: jax.vmap(fn)(*a), jax.tree_util.tree_map(split, args))
+    return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:])[:rows], out)
+
+
 def _iterate_blocks(kernel: Kernel, targets, state, cap, block: int):
-    """`kernel.iterate` vmapped over blocks of `block` lanes, one block after another: a
-    block's intermediates stay in cache (3-5x faster per lane-iteration than one batch-wide
-    vmap on a 2-core CPU) and each block stops at its own slowest lane, not the batch's.
-    `cap`: one iteration cap for all lanes, or one per lane."""
-    split = lambda x: x.reshape(-1, block, *x.shape[1:])  # noqa: E731
-    caps = split(jnp.broadcast_to(jnp.asarray(cap), targets.shape[:1]))
-    out = jax.lax.map(lambda a: jax.vmap(kernel.iterate)(*a),
-                      (split(targets), jax.tree_util.tree_map(split, state), caps))
-    return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
+    """`kernel.iterate` over blocks of `block` lanes (`map_blocks`): each block also stops at
+    its own slowest lane, not the batch's. `cap`: one iteration cap for all lanes, or one per
+    lane."""
+    caps = jnp.broadcast_to(jnp.asarray(cap), targets.shape[:1])
+    return map_blocks(kernel.iterate, (targets, state, caps), block)
 
 
 def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
@@ -85,10 +99,10 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
         state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), state, sub)
         return state, r + 1, (r + 1 < fresh) | jnp.any(unfinished(state))
 
-    state = jax.vmap(kernel.init)(targets, q0, lam0)
+    state = map_blocks(kernel.init, (targets, q0, lam0), block)
     state, _, _ = jax.lax.while_loop(lambda c: c[2], sweep,
                                      (state, jnp.asarray(0), jnp.asarray(True)))
-    return jax.vmap(kernel.finish)(targets, q0, lam0, state)
+    return map_blocks(kernel.finish, (targets, q0, lam0, state), block)
 
 
 def chunked(solve: Callable, targets, chunk: int, progress: bool = False,

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.angles import wrap_angle
+from ..core.angles import angle_gap
 from ..core.batching import chunked
 from ..core.interior import free_joints
 from ..core.solution import Solution, SolverOptions, Status
@@ -39,6 +39,7 @@ from .problem import forward_kinematics
 
 POOL = 32         # nearest samples a query's candidates are chosen from
 DISTINCT = 0.5    # rad: a candidate differs from every nearer one by this much in some joint
+BISECTIONS = 64   # cap of `nearest_first`'s bisection (it ends earlier but on exact ties)
 IMPROVE_TOL = 1e-9  # kg m: a lower eta than this counts as an improvement in training
 MAX_ROUNDS = 30   # training rounds at most (the Panda settles in 6)
 CHUNK = 64        # tasks per compiled batch of the training's and the hops' Newton solves
@@ -70,16 +71,37 @@ def nearest(points, queries, k: int, exclude_self: bool = False) -> np.ndarray:
     return out
 
 
+def nearest_first(dist, k: int):
+    """Indices of the k smallest entries of dist (S,) (k <= S), nearest first; jittable.
+
+    XLA:CPU's top_k sorts all S (140 us per task for a 22-ray x 40-radius table); here the
+    k-th smallest is found by bisection on the value (a count per step, usually 10-20
+    steps), the k indices by `nonzero`, and only they are sorted. Exact ties at the k-th
+    value go to the lower index."""
+    def body(c):  # invariant: count(lo) < k <= count(hi) = above
+        lo, hi, above, it = c
+        mid = 0.5 * (lo + hi)
+        n_mid = jnp.sum(dist <= mid)
+        many = n_mid >= k
+        return (jnp.where(many, lo, mid), jnp.where(many, mid, hi), jnp.where(many, n_mid, above),
+                it + 1)
+
+    start = (jnp.asarray(-1.0, dist.dtype), jnp.max(dist), jnp.asarray(dist.shape[0]), 0)
+    hi = jax.lax.while_loop(lambda c: (c[2] > k) & (c[3] < BISECTIONS), body, start)[1]
+    idx = jnp.nonzero(dist <= hi, size=k, fill_value=0)[0]
+    return idx[jnp.argsort(dist[idx], stable=True)]
+
+
 def neighbour_starts(chain: SpatialChain, samples, sample_q, sample_lam, target, count: int):
     """Starts (count, n) and multipliers (count, 3) for one target (3,): the stored optima of
     the nearest samples (S, ...) whose postures differ from every nearer one in the POOL
     nearest by DISTINCT, nearest first; where fewer differ, the nearest of the others fill
     in. Jittable; count <= S."""
-    pool = jax.lax.top_k(-jnp.sum((samples - target) ** 2, -1), min(POOL, samples.shape[0]))[1]
+    pool = nearest_first(jnp.sum((samples - target) ** 2, -1), min(POOL, samples.shape[0]))
     q = sample_q[pool]
     d = q[:, None] - q[None]
-    d = jnp.where(free_joints(chain.joint_limits), wrap_angle(d), d)
-    close = jnp.max(jnp.abs(d), -1) < DISTINCT
+    close = jnp.all(jnp.where(free_joints(chain.joint_limits), angle_gap(d), jnp.abs(d))
+                    < DISTINCT, -1)
     repeat = jnp.any(jnp.tril(close, -1), 1)  # like a nearer sample of the pool
     pick = pool[jnp.argsort(repeat, stable=True)[:count]]
     return sample_q[pick], sample_lam[pick]

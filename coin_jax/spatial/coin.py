@@ -53,14 +53,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.batching import chunked
+from ..core.batching import chunked, map_blocks
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import evaluate_fit
 from ..core.solution import Solution, SolverOptions
 from .atlas import improve_by_hops, neighbour_starts
 from .chain import SpatialChain
 from .geometry import pitch_circle, rotate_posture, turnable
-from .newton import check_targets, multistart_solve, solve_candidates
+from .newton import BLOCK, check_targets, multistart_solve, solve_candidates
 from .problem import TippingAxis, lateral_axis, multiplier_estimate
 from .training import SpatialTable, WarmStartData
 
@@ -105,7 +105,9 @@ def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=N
         gamma = jnp.arctan2(u[2], u[0])
         q_rays = jax.vmap(lambda k: evaluate_fit(data.fits, radius, k)[:chain.n])(
             jnp.arange(n_rays))
-        exact = jax.vmap(lambda q: turnable(pitch_circle(chain, centre, q), beta))(q_rays)
+        # ranked by each ray's nominal tip, centre + R d_k: no kinematics for the rays not taken
+        exact = jax.vmap(lambda q, d: turnable(pitch_circle(chain, centre, q, centre + radius * d),
+                                               beta))(q_rays, data.directions)
         # cos(angle) is in [-1, 1]: rays whose turn is exact rank before all others
         nearest = jax.lax.top_k(data.directions @ u + 3.0 * exact,
                                 min(n_candidates, n_rays))[1]
@@ -122,8 +124,8 @@ def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
                n_neighbours: int | None = None):
     """Every warm start of every target (T, 3) as one compacted Newton batch, then the
     lowest-eta converged strict minimum per target (`newton.solve_candidates`)."""
-    q0, lam0 = jax.vmap(warm_starts, (None, None, None, 0, None, None, None, None))(
-        chain, data, centre, targets, axis, n_candidates, over_the_top, n_neighbours)
+    q0, lam0 = map_blocks(lambda t: warm_starts(chain, data, centre, t, axis, n_candidates,
+                                                over_the_top, n_neighbours), (targets,), BLOCK)
     return solve_candidates(chain, targets, q0, lam0, options, axis)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from .chain import SpatialChain
-from .problem import axis_rotation, joint_frames
+from .problem import axis_rotation, forward_kinematics
 
 UP = np.array([0.0, 1.0, 0.0])
 X_AXIS = np.array([[1.0, 0.0, 0.0]])  # the paper's single training ray, (1, 3)
@@ -124,16 +124,18 @@ class PitchCircle(NamedTuple):
     phase: jax.Array     # () rad
 
 
-def pitch_circle(chain: SpatialChain, centre, q) -> PitchCircle:
+def pitch_circle(chain: SpatialChain, centre, q, tip=None) -> PitchCircle:
     """Turning t about the pitch axis a (through the centre) by phi gives
-    y(phi) = a_y (a.t) + cos(phi) (t_y - a_y (a.t)) + sin(phi) (a x t)_y (Rodrigues)."""
-    rots, origins = joint_frames(chain, q)
-    tip = origins[-1] + rots[-1] @ chain.tip_xyz - centre
-    axes = jnp.einsum("nij,nj->ni", rots[:2], chain.axes[:2])
-    a = axes[1]
+    y(phi) = a_y (a.t) + cos(phi) (t_y - a_y (a.t)) + sin(phi) (a x t)_y (Rodrigues).
+    `tip`: the tip's position where it is known without kinematics (a ray's training posture
+    at R reaches centre + R d up to its fit's error); the two axes depend on q_1 alone."""
+    yaw_axis = chain.origin_rot[0] @ chain.axes[0]
+    a = chain.origin_rot[0] @ axis_rotation(chain.axes[0], q[0]) @ chain.origin_rot[1] \
+        @ chain.axes[1]
+    tip = (forward_kinematics(chain, q) if tip is None else tip) - centre
     along_y = a[1] * jnp.dot(a, tip)
     coef_cos, coef_sin = tip[1] - along_y, jnp.cross(a, tip)[1]
-    return PitchCircle(tip, a, axes[0], along_y, jnp.hypot(coef_cos, coef_sin),
+    return PitchCircle(tip, a, yaw_axis, along_y, jnp.hypot(coef_cos, coef_sin),
                        jnp.arctan2(coef_sin, coef_cos))
 
 

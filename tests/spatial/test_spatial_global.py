@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from coin_jax import spatial as sp
+from coin_jax.spatial.geometry import pitch_circle
 from coin_jax import SolvePath
 from coin_jax import reaches_reference
 from coin_jax import Solution, Status
@@ -94,6 +95,18 @@ def test_both_turns_put_any_posture_on_the_target_direction(chain, table):
             np.testing.assert_allclose(sp.forward_kinematics(chain, t), table.centre + radius * u,
                                        atol=ROTATION_TOL)
         assert np.max(np.abs(np.asarray(turned[0] - turned[1]))) > 0.1
+
+
+def test_pitch_circle_from_a_known_tip_is_the_kinematic_one():
+    """The warm start ranks rays by their nominal tips; given the true tip, the shortcut (no
+    kinematics beyond joint 2) is the full computation."""
+    chain = sp.spatial_presets()["spatial11"]
+    centre = jnp.asarray(sp.coin_centre(chain))
+    for q in np.random.default_rng(5).uniform(-np.pi, np.pi, (4, chain.n)):
+        full = pitch_circle(chain, centre, jnp.asarray(q))
+        known = pitch_circle(chain, centre, jnp.asarray(q), sp.forward_kinematics(chain, q))
+        for a, b in zip(full, known):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
 @pytest.mark.slow

@@ -115,6 +115,20 @@ def test_neighbour_starts_pick_distinct_postures_nearest_first():
     starts, lams = atlas.neighbour_starts(chain, samples, q, lam, jnp.array([1.0, 0, 0]), 3)
     np.testing.assert_array_equal(starts, q[jnp.array([0, 3, 4])])  # 1 and 2 repeat 0
     np.testing.assert_array_equal(lams, lam[jnp.array([0, 3, 4])])
+    # closeness chains in distance order: 2 is like 1, which is like 0, but not like 0 itself;
+    # 2 repeats a nearer sample (1), so the next pick is 3
+    q = q.at[1].set([0.4] * 4).at[2].set([0.8] * 4)
+    starts, _ = atlas.neighbour_starts(chain, samples, q, lam, jnp.array([1.0, 0, 0]), 2)
+    np.testing.assert_array_equal(starts, q[jnp.array([0, 3])])
+
+
+@pytest.mark.parametrize("k", [1, 5, 32, 60])
+def test_nearest_first_is_a_full_sort_cut_to_k(k):
+    rng = np.random.default_rng(k)
+    dist = rng.uniform(size=60)
+    dist[10:14] = dist[3]  # exact ties go to the lower index, as a stable sort
+    got = jax.jit(atlas.nearest_first, static_argnums=1)(jnp.asarray(dist), k)
+    np.testing.assert_array_equal(got, np.argsort(dist, kind="stable")[:k])
 
 
 def test_seam_hops_turn_a_joint_at_a_limit_back_within_the_limits(example_robot):

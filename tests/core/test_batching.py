@@ -1,0 +1,30 @@
+"""The small shared kernels of core/: block-wise vmap and angle gaps."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from coin_jax.core.angles import angle_gap, wrap_angle
+from coin_jax.core.batching import map_blocks
+
+
+@pytest.mark.parametrize("rows, block", [(10, 4), (12, 4), (3, 8), (1, 1)])
+def test_map_blocks_is_vmap_whatever_the_block(rows, block):
+    rng = np.random.default_rng(rows)
+    x, y = jnp.asarray(rng.normal(size=(rows, 3))), jnp.asarray(rng.normal(size=(rows,)))
+
+    def fn(a, b):
+        return {"sum": jnp.sum(a) * b, "outer": jnp.outer(a, a)}
+
+    got, want = map_blocks(fn, (x, y), block), jax.vmap(fn)(x, y)
+    for key in want:
+        assert got[key].shape == want[key].shape
+        np.testing.assert_array_equal(got[key], want[key])
+
+
+def test_angle_gap_is_the_magnitude_of_the_wrapped_angle():
+    a = np.concatenate([np.random.default_rng(0).uniform(-40, 40, 10_000),
+                        np.pi * np.arange(-7, 8), [0.0, 1e-12, -1e-12]])
+    np.testing.assert_allclose(angle_gap(jnp.asarray(a)), np.abs(wrap_angle(jnp.asarray(a))),
+                               rtol=0, atol=1e-12)  # +-pi both give pi

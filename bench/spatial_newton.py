@@ -1,12 +1,14 @@
 """Spatial Newton cost: the dense step of the base commit against the structured null-space
 step of coin_jax/spatial/newton.py per lane-iteration, the compacted batch
-(`newton_solve_batch`) against one vmap over all lanes, and `spatial.coin_solve` end to end.
+(`newton_solve_batch`) against one vmap over all lanes, the stages of one `coin_batch` call
+(`stage_figures`), and `spatial.coin_solve` end to end.
 
 Lanes: the COIN candidates of random targets (directions uniform on the sphere around the COIN
 centre, radii uniform in volume over 32 %..93 % of the reach from the pitch joint, as
-bench/spatial_global.py), `warm_starts` of a small table (`spatial.train(chain, n_samples=16,
-n_seeds=32)`, default 22 rays: enough for timing, not the production table), all starts of
-`spatial.coin_solve`'s default (3 rays turned two ways, 2 nearest samples). One
+bench/spatial_global.py), `warm_starts` of a table of --train-samples radii x --train-seeds seeds on the default 22 rays
+(16 x 32 by default: enough for the step's cost; the default table, 40 x 128, has 2.5x the
+samples that the nearest-sample search reads), all starts of
+`spatial.coin_solve`'s default (2 rays turned two ways, 2 nearest samples). One
 `jax.vmap(newton_solve)` over all lanes
 runs every lane until the slowest stops (docs/design.md, measured facts), so
 
@@ -20,7 +22,8 @@ jax_enable_x64 off, on the float64 table (saved and reloaded), with
 compiling call; the machine is shared, so the load average is printed with every figure.
 
     python bench/spatial_newton.py [--robots spatial11,panda] [--targets 2000]
-        [--e2e 2000,10000] [--repeats 5] [--no-float32] [--json OUT]
+        [--e2e 2000,10000] [--repeats 5] [--no-float32] [--train-samples 16]
+        [--train-seeds 32] [--json OUT]
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ import numpy as np
 
 BASE = "dd4d383"  # the last commit with the dense spatial Newton step
 BAND = (0.32, 0.93)
+CHUNK_TARGETS = 2048  # one coin_solve call (spatial.coin.CHUNK) for the stage shares
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -154,16 +158,72 @@ def lane_figures(table, targets, options, repeats, old):
     return out
 
 
-def e2e_figures(table, counts, options, repeats):
-    """`spatial.coin_solve` per task at each batch size and for one task, and the share of its
-    warm starts (`warm_starts` of every target, timed alone); the rest is Newton (compacted,
-    `newton.solve_candidates`) and the selection."""
+def stage_figures(table, targets, options, repeats):
+    """Where one `coin_batch` call of len(targets) targets goes, each stage jitted and timed
+    alone, as coin_batch runs it: the warm starts (`coin.warm_starts` in blocks), the Newton
+    loop's init, its first pass (`solve_batch` with the iteration cap at FIRST_PASS, less
+    init and finish), the tail (the rest of the full solve), the final checks (`finish`) and
+    the selection (`best_candidate`); us per target and share of the whole call."""
     import jax
     import jax.numpy as jnp
     from coin_jax import spatial
+    from coin_jax.core.batching import map_blocks, solve_batch
+    from coin_jax.core.selection import best_candidate
+    from coin_jax.spatial import newton
+    from coin_jax.spatial.coin import coin_batch
+    chain, axis = table.arm, spatial.lateral_axis()
+    data, centre = table.device, jnp.asarray(table.centre)
+    tg = jnp.asarray(targets)
+    kern = newton.kernel(chain, options, axis)
+    warm = jax.jit(lambda t: map_blocks(lambda x: spatial.warm_starts(chain, data, centre, x, axis),
+                                        (t,), newton.BLOCK))
+    q0, lam0 = warm(tg)
+    t, c, n = q0.shape
+    lanes = (jnp.repeat(tg, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3))
+
+    def solve(kernel):
+        return jax.jit(lambda *a: solve_batch(kernel, *a, newton.FIRST_PASS, block=newton.BLOCK,
+                                              tail_step=newton.TAIL_STEP))
+    init = jax.jit(lambda *a: map_blocks(kern.init, a, newton.BLOCK))
+    state = init(*lanes)
+    finish = jax.jit(lambda *a: map_blocks(kern.finish, a, newton.BLOCK))
+    flat = solve(kern)(*lanes)
+    select = jax.jit(lambda s: best_candidate(jax.tree_util.tree_map(
+        lambda x: x.reshape(t, c, *x.shape[1:]), s)))
+    cost = {name: timed(fn, args, repeats)[2] for name, fn, args in (
+        ("whole", lambda x: coin_batch(chain, data, centre, x, options, axis), (tg,)),
+        ("warm_starts", warm, (tg,)), ("init", init, lanes),
+        ("first_pass_solve", solve(kern._replace(max_iter=newton.FIRST_PASS)), lanes),
+        ("full_solve", solve(kern), lanes), ("finish", finish, (*lanes, state)),
+        ("selection", select, (flat,)))}
+    stages = {"warm_starts": cost["warm_starts"], "init": cost["init"],
+              "first_pass": cost["first_pass_solve"] - cost["init"] - cost["finish"],
+              "tail": cost["full_solve"] - cost["first_pass_solve"],
+              "finish": cost["finish"], "selection": cost["selection"]}
+    out = {name: {"us_per_task": v / t * 1e6, "share": v / cost["whole"]}
+           for name, v in stages.items()}
+    out["whole_us_per_task"] = cost["whole"] / t * 1e6
+    out["load"] = os.getloadavg()[0]
+    log(f"  stages of one coin_batch call ({t} targets, {c} lanes each, "
+        f"{out['whole_us_per_task']:.0f} us/task, load {out['load']:.2f}): " + ", ".join(
+            f"{k} {v['us_per_task']:.0f} us ({v['share']:.0%})" for k, v in out.items()
+            if isinstance(v, dict)))
+    return out
+
+
+def e2e_figures(table, counts, options, repeats):
+    """`spatial.coin_solve` per task at each batch size and for one task, and the share of its
+    warm starts (`warm_starts` of every target, in blocks as coin_batch runs them, timed
+    alone); the rest is Newton (compacted, `newton.solve_candidates`) and the selection."""
+    import jax
+    import jax.numpy as jnp
+    from coin_jax import spatial
+    from coin_jax.core.batching import map_blocks
     from coin_jax.spatial.coin import CHUNK
+    from coin_jax.spatial.newton import BLOCK
     axis = spatial.lateral_axis()
-    starts = jax.jit(jax.vmap(spatial.warm_starts, (None, None, None, 0, None)))
+    starts = jax.jit(lambda chain, data, centre, t, axis: map_blocks(
+        lambda x: spatial.warm_starts(chain, data, centre, x, axis), (t,), BLOCK))
     rows = {}
     for count in list(counts) + [1]:
         targets = random_targets(table, count, seed=1)
@@ -201,7 +261,9 @@ def run_float(args, table_paths):
         table = spatial.SpatialTable.load(table_paths[name])
         log(f"{name} ({dtype}), {args.targets} targets:")
         targets = random_targets(table, args.targets)
-        result[name] = {"lanes": lane_figures(table, targets, options, args.repeats, old)}
+        result[name] = {"lanes": lane_figures(table, targets, options, args.repeats, old),
+                        "stages": stage_figures(table, targets[:CHUNK_TARGETS], options,
+                                                args.repeats)}
         if args.e2e:
             result[name]["e2e"] = e2e_figures(table, args.e2e, options, args.repeats)
     return result
@@ -216,6 +278,10 @@ def main(argv=None):
                         type=lambda s: [int(x) for x in s.split(",") if x])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-float32", action="store_true")
+    parser.add_argument("--train-samples", type=int, default=16,
+                        help="radii per ray of the table (the default table: 40)")
+    parser.add_argument("--train-seeds", type=int, default=32,
+                        help="multistart seeds per sample (the default table: 128)")
     parser.add_argument("--tables", help="directory of saved tables (child process)")
     parser.add_argument("--json")
     args = parser.parse_args(argv)
@@ -231,10 +297,10 @@ def main(argv=None):
         for name in args.robots:
             chain = chain_named(name)
             start = time.perf_counter()
-            table = spatial.train(chain, n_samples=16, n_seeds=32)
+            table = spatial.train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds)
             result[f"train_{name}_s"] = time.perf_counter() - start
-            log(f"trained {name}: 16 radii x 32 seeds x {len(table.directions)} rays in "
-                f"{result[f'train_{name}_s']:.1f} s (timing table only)")
+            log(f"trained {name}: {args.train_samples} radii x {args.train_seeds} seeds x "
+                f"{len(table.directions)} rays in {result[f'train_{name}_s']:.1f} s")
             table.save(paths[name])
     result["float64" if not child else "float32"] = run_float(args, paths)
     if not child and not args.no_float32:

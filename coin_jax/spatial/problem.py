@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .chain import SpatialChain
 
@@ -22,8 +23,9 @@ class TippingAxis(NamedTuple):
 
 
 def lateral_axis() -> TippingAxis:
-    """The default: the lateral z-axis through the base origin (the planar case)."""
-    return TippingAxis(jnp.zeros(3), jnp.array([0.0, 0.0, 1.0]))
+    """The default: the lateral z-axis through the base origin (the planar case). NumPy
+    constants: building device arrays cost half a millisecond per `coin_solve` call."""
+    return TippingAxis(np.zeros(3), np.array([0.0, 0.0, 1.0]))
 
 
 def axis_rotation(axis, angle):

@@ -59,8 +59,7 @@ from coin_jax.core.batching import chunked  # noqa: E402
 from coin_jax.core.fallback import FALLBACK_SEEDS, as_numpy  # noqa: E402
 from coin_jax.core.selection import best_candidate  # noqa: E402
 from coin_jax.core.solution import SolverOptions  # noqa: E402
-from coin_jax.spatial.coin import CHUNK, warm_starts  # noqa: E402
-from coin_jax.spatial.newton import newton_solve_batch  # noqa: E402
+from coin_jax.spatial.coin import CHUNK, coin_lanes  # noqa: E402
 from coin_jax.spatial.problem import lateral_axis  # noqa: E402
 
 ETA_TOL = 1e-6  # kg m, as reaches_reference
@@ -131,21 +130,14 @@ def sweep_configurations(table):
             for k in range(SWEEP[2] + 1)]
 
 
-@jax.jit
-def _lanes(arm, data, centre, targets, axis):
-    """Every lane of SWEEP's warm starts, solved: a Solution (T, C, ...)."""
-    q0, lam0 = jax.vmap(warm_starts, (None, None, None, 0, None, None, None, None))(
-        arm, data, centre, targets, axis, *SWEEP)
-    t, c, n = q0.shape
-    flat = newton_solve_batch(arm, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
-                              lam0.reshape(t * c, 3), SolverOptions(), axis)
-    return jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat)
+_lanes = jax.jit(coin_lanes, static_argnames=("options", "n_candidates", "over_the_top",
+                                              "n_neighbours"))
 
 
 def lane_index(table, n_candidates, over_the_top, n_neighbours):
     """The lanes of SWEEP's warm starts that `warm_starts(n_candidates, over_the_top,
     n_neighbours)` makes, in its order: the nearest samples, then the rays turned directly,
-    then over the top (nearest first: top_k and `neighbour_starts` keep the nearer ones)."""
+    then over the top (nearest first, as `warm_starts` and `neighbour_starts` order them)."""
     samples = min(SWEEP[2], len(np.asarray(table.device.samples)))
     rays = min(SWEEP[0], len(table.directions))
     k, c = min(n_neighbours, samples), min(n_candidates, rays)
@@ -162,7 +154,7 @@ def sweep(table, targets, ref, graded):
     start = time.perf_counter()
     centre = jnp.asarray(table.centre)
     lanes = chunked(lambda t: _lanes(table.arm, table.device, centre, jnp.asarray(t),
-                                     lateral_axis()), targets, CHUNK)
+                                     SolverOptions(), lateral_axis(), *SWEEP), targets, CHUNK)
     log(f"  {time.perf_counter() - start:.0f} s")
     rows, ref_g = [], subset(ref, graded)
     for c, top, k in sweep_configurations(table):

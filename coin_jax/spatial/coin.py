@@ -56,11 +56,12 @@ import numpy as np
 from ..core.batching import chunked, map_blocks
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import evaluate_fit
+from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions
 from .atlas import improve_by_hops, neighbour_starts
 from .chain import SpatialChain
 from .geometry import pitch_circle, rotate_posture, turnable
-from .newton import BLOCK, check_targets, multistart_solve, solve_candidates
+from .newton import BLOCK, check_targets, multistart_solve, solve_lanes
 from .problem import TippingAxis, lateral_axis, multiplier_estimate
 from .training import SpatialTable, WarmStartData
 
@@ -118,15 +119,24 @@ def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=N
     return jnp.concatenate(q0), jnp.concatenate(lam0)
 
 
+def coin_lanes(chain, data: WarmStartData, centre, targets, options, axis,
+               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
+               n_neighbours: int | None = None) -> Solution:
+    """Every warm start of every target (T, 3) (`warm_starts`, in blocks) solved as one
+    compacted Newton batch: a Solution (T, C, ...) (`newton.solve_lanes`)."""
+    q0, lam0 = map_blocks(lambda t: warm_starts(chain, data, centre, t, axis, n_candidates,
+                                                over_the_top, n_neighbours), (targets,), BLOCK)
+    return solve_lanes(chain, targets, q0, lam0, options, axis)
+
+
 @jax.jit(static_argnames=("options", "n_candidates", "over_the_top", "n_neighbours"))
 def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
                n_neighbours: int | None = None):
-    """Every warm start of every target (T, 3) as one compacted Newton batch, then the
-    lowest-eta converged strict minimum per target (`newton.solve_candidates`)."""
-    q0, lam0 = map_blocks(lambda t: warm_starts(chain, data, centre, t, axis, n_candidates,
-                                                over_the_top, n_neighbours), (targets,), BLOCK)
-    return solve_candidates(chain, targets, q0, lam0, options, axis)
+    """`coin_lanes`, then the lowest-eta converged strict minimum per target
+    (`best_candidate`)."""
+    return best_candidate(coin_lanes(chain, data, centre, targets, options, axis, n_candidates,
+                                     over_the_top, n_neighbours))
 
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",

@@ -153,12 +153,13 @@ def _turned(n: int, corner, cos_turn, sin_turn, sign):
 
 def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
     """Every target's first start (T, 2n), (T, 2): the blend of a one-family cell's corners,
-    or the nearest corner of a mixed cell; and which of the corners at positions 1, 2, 3 of
+    or the nearest corner of a mixed cell; which of the corners at positions 1, 2, 3 of
     `at.order` start too (T, 3): the first corner of each family not yet started, at most
-    n_candidates - 1 of them."""
+    n_candidates - 1 of them; and the targets' cells (T, 4 (2n + 2) + 4), read once (a
+    gather from the whole table costs XLA:CPU far more than one from these rows)."""
     cells = lookup["cells"]
     size = 2 * n + 2
-    row = cells.reshape(-1, cells.shape[-1])[at.k * cells.shape[1] + at.j]  # (T, 4 size + 4)
+    row = cells.reshape(-1, cells.shape[-1])[at.k * cells.shape[1] + at.j]
     corners = row[:, :CORNERS * size].reshape(-1, CORNERS, size)
     one = row[:, CORNERS * size] > 0.5
     nearest = at.order[:, :1] == jnp.arange(CORNERS)
@@ -173,7 +174,7 @@ def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
                         for p in range(1, CORNERS)], -1) & ~one[:, None]
     if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
         others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
-    return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others)
+    return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others, row)
 
 
 def _extra_start(arm: PlanarArm, lookup: dict, targets, extra_targets, extra_q):
@@ -203,7 +204,7 @@ class _Starts(NamedTuple):
 def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
     n, lookup = arm.n, rays["lookup"]
     at = _locate(lookup, targets)
-    first, first_lam, others = _first_starts(n, lookup, at, n_candidates)
+    first, first_lam, others, rows = _first_starts(n, lookup, at, n_candidates)
     extra = rays["extra_targets"].shape[0] > 0
     if extra:
         extra_cs, extra_lam, near = _extra_start(arm, lookup, targets, rays["extra_targets"],
@@ -212,10 +213,9 @@ def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
 
     def build(task, slot):
         size = 2 * n + 2  # slot s in 1..3: the corner at position s of the target's order
-        row = lookup["cells"][at.k[task], at.j[task]]
         corner = at.order[task, jnp.minimum(slot, CORNERS - 1)]
         pick = corner[:, None] * size + jnp.arange(size)
-        corner = jnp.take_along_axis(row, pick, 1)
+        corner = jnp.take_along_axis(rows[task], pick, 1)
         cs, lam = _turned(n, corner, at.cos_turn[task], at.sin_turn[task], at.sign[task])
         if extra:
             is_extra = (slot == CORNERS)[:, None]

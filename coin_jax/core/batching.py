@@ -91,6 +91,22 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
     return jax.vmap(kernel.finish)(targets, q0, lam0, state)
 
 
+def map_chunks(solve: Callable, targets, chunk: int):
+    """solve(targets (c, d)) -> pytree of arrays with a leading task axis, over equal chunks
+    of at most `chunk` tasks one after another (jittable: `lax.map`; the last chunk padded
+    with copies of the first task): a large batch's intermediates then stay in cache. A
+    batch of at most `chunk` tasks is solve(targets)."""
+    batch = targets.shape[0]
+    if batch <= chunk:
+        return solve(targets)
+    count = math.ceil(batch / chunk)
+    size = math.ceil(batch / count)
+    padded = jnp.concatenate([targets, jnp.broadcast_to(
+        targets[:1], (count * size - batch, *targets.shape[1:]))])
+    out = jax.lax.map(solve, padded.reshape(count, size, *targets.shape[1:]))
+    return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:])[:batch], out)
+
+
 def chunked(solve: Callable, targets, chunk: int, progress: bool = False,
             desc: str = "multistart", whole: bool = False):
     """solve(targets (chunk, d)) -> pytree of arrays with a leading task axis, over every

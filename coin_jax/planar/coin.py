@@ -40,7 +40,7 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
-from ..core.batching import solve_batch
+from ..core.batching import map_chunks, solve_batch
 from ..core.fits import PolyFit, evaluate_fit
 from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions
@@ -59,6 +59,8 @@ SHARE_MARGIN = 1.25      # that share over the table's share of targets in mixed
 FIRST_PASS = 2           # Newton iterations per lane and sweep (`core.batching.solve_batch`)
 SWEEP_SHARE = 1 / 4      # ... the share of the lanes gathered per sweep
 BLOCK = 1024             # ... and lanes per cache-sized block
+CHUNK = 16 * BLOCK       # tasks solved at a time (`core.batching.map_chunks`): at 100,000 in
+                         # one piece the lookup's and the sweeps' arrays outgrow the cache
 
 
 def warm_starts(arm: PlanarArm, fit: PolyFit, directions, targets, n_candidates: int,
@@ -303,10 +305,10 @@ def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
     """The default method's solve (jitted; `share`: see `secondary_capacity`)."""
     if "lookup" in rays:
         kernel = direction_kernel(arm, options)
-        return best_over_candidates(
+        return map_chunks(lambda chunk: best_over_candidates(
             lambda t, cs0, lam0: solve_batch(kernel, t, cs0, lam0, FIRST_PASS, SWEEP_SHARE, BLOCK),
-            targets, _lookup(arm, rays, targets, n_candidates),
-            secondary_capacity(targets.shape[0], share))
+            chunk, _lookup(arm, rays, chunk, n_candidates),
+            secondary_capacity(chunk.shape[0], share)), targets, CHUNK)
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,
                            rays["extra_targets"], rays["extra_q"])
     return solve_candidates(arm, targets, q0, lam0, options)

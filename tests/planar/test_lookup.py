@@ -10,7 +10,7 @@ from coin_jax import (PlanarArm, SolverOptions, Status, coin_solve, candidate_st
                       multistart_solve, preset, reaches_reference, train, warm_starts)
 from coin_jax.planar import coin, moment_scale, random_targets
 from coin_jax.planar.multistart import solve_candidates
-from coin_jax.core.batching import solve_batch
+from coin_jax.core.batching import map_chunks, solve_batch
 from coin_jax.planar.newton import direction_kernel, kernel
 from coin_jax.planar.training import exchange_neighbours, lookup_arrays
 
@@ -140,6 +140,19 @@ def test_more_mixed_tasks_than_one_pass_holds(planar4_table):
     one_pass, passes = jax.jit(lambda: best(None))(), jax.jit(lambda: best(4))()
     np.testing.assert_array_equal(one_pass.status, passes.status)
     np.testing.assert_allclose(one_pass.eta, passes.eta, atol=1e-12)
+
+
+def test_chunks_equal_one_piece(planar4_table):
+    """A batch solved in chunks (`map_chunks`, as coin_batch does beyond CHUNK tasks; here 3
+    chunks of 834, the last one padded) gets the answers of the same batch in one piece."""
+    t = planar4_table
+    targets = jnp.asarray(random_targets(t.arm, 2500, seed=12))
+    solve = lambda x: coin.coin_batch(t.arm, coin.ray_arrays(t), x, 4, SolverOptions(),  # noqa: E731
+                                      coin.secondary_share(t))
+    chunks, whole = jax.jit(lambda x: map_chunks(solve, x, 1024))(targets), solve(targets)
+    for field in ("status", "iterations"):
+        np.testing.assert_array_equal(getattr(chunks, field), getattr(whole, field))
+    np.testing.assert_allclose(chunks.q, whole.q, atol=1e-12)
 
 
 def test_exchange_restores_a_sample_the_multistart_missed(planar4_table):

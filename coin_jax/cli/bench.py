@@ -8,8 +8,9 @@ graded by `reaches_reference`, the timed batch on a uniform sample of its own ta
 
 Two comparisons, each on the same tasks and with medians on both sides:
   latency: one task per call, on one process: coin_jax's jitted `coin_solve` (the warm start
-      counted in) and through the Python API, against scipy SLSQP and IPOPT from the same
-      warm starts (`peers.py`), and SLSQP from 100 random starts.
+      counted in; also in a fresh process with JAX's synchronous CPU dispatch, what a control
+      loop solving one target per call may set) and through the Python API, against scipy
+      SLSQP and IPOPT from the same warm starts (`peers.py`), and SLSQP from 100 random starts.
   throughput: tasks per second on the machine's cores: coin_jax solves the graded tasks as
       one batch (and the 100,000-target batch), the peers run in a pool of worker processes
       (`peers.PeerPool`, one per core).
@@ -25,6 +26,7 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -114,6 +116,38 @@ def _per_task_latency(fn, tasks, repeats):
             jax.block_until_ready(fn(one))
             times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+_SYNC_LATENCY = """
+import sys
+import jax
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_cpu_enable_async_dispatch", False)  # before the backend starts
+import numpy as np
+from coin_jax.cli.bench import _per_task_latency
+from coin_jax.planar import TrainingTable, coin_solve
+table = TrainingTable.load(sys.argv[1])
+jitted = jax.jit(lambda t: coin_solve(table, t))
+print(_per_task_latency(jitted, np.load(sys.argv[2]), int(sys.argv[3])))
+"""
+
+
+def _sync_latency(table, tasks, repeats) -> float:
+    """`_per_task_latency` of the jitted `coin_solve` in a fresh process whose JAX runs every
+    CPU computation on the calling thread (jax_cpu_enable_async_dispatch off: a process-wide
+    setting, read when the backend starts) (seconds)."""
+    import coin_jax
+    with tempfile.TemporaryDirectory() as tmp:
+        table.save(Path(tmp) / "table.npz")
+        np.save(Path(tmp) / "tasks.npy", tasks)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            [str(Path(coin_jax.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
+        out = subprocess.run([sys.executable, "-c", _SYNC_LATENCY, str(Path(tmp) / "table.npz"),
+                              str(Path(tmp) / "tasks.npy"), str(repeats)],
+                             capture_output=True, text=True, env=env)
+    if out.returncode:
+        raise RuntimeError(f"the synchronous-dispatch latency process failed:\n{out.stderr[-2000:]}")
+    return float(out.stdout.split()[-1])
 
 
 def _subset(sol, idx):
@@ -231,6 +265,7 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -
                                                  config.latency_repeats)}
     p4["single_task_us"] = latency["coin_jax_jitted"] * 1e6
     p4["single_task_api_us"] = latency["coin_jax_api"] * 1e6
+    p4["single_task_sync_dispatch_us"] = _sync_latency(table, tasks, config.latency_repeats) * 1e6
     p4["single_task_first_call_s"] = time_call(
         jax.jit(lambda t: coin_solve(table, t)), tasks[:1], repeats=1)[0]
 
@@ -394,6 +429,8 @@ def format_table(result: dict) -> str:
          _fmt(p4["coin_us_per_task_circle"][str(largest)], ".3f") + " us/task", "", ""),
         ("one jitted task (median over the graded tasks)", _fmt(p4["single_task_us"], ".1f") + " us",
          "<= 50 us", _met(p4["single_task_us"], 50.0)),
+        ("one jitted task, synchronous CPU dispatch (fresh process)",
+         _fmt(p4.get("single_task_sync_dispatch_us"), ".1f") + " us", "", ""),
         ("one task through coin_solve", _fmt(p4["single_task_api_us"], ".1f") + " us", "<= 100 us",
          _met(p4["single_task_api_us"], 100.0)),
         (f"compile, batch {largest}", _fmt(p4["compile_s"], ".2f") + " s", "<= 3 s",

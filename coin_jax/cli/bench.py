@@ -144,9 +144,10 @@ def _sync_latency(table, tasks, repeats) -> float:
             [str(Path(coin_jax.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
         out = subprocess.run([sys.executable, "-c", _SYNC_LATENCY, str(Path(tmp) / "table.npz"),
                               str(Path(tmp) / "tasks.npy"), str(repeats)],
-                             capture_output=True, text=True, env=env)
+                             capture_output=True, text=True, env=env, check=False)
     if out.returncode:
-        raise RuntimeError(f"the synchronous-dispatch latency process failed:\n{out.stderr[-2000:]}")
+        raise RuntimeError("the synchronous-dispatch latency process failed:\n"
+                           + out.stderr[-2000:])
     return float(out.stdout.split()[-1])
 
 

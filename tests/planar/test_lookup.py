@@ -147,8 +147,8 @@ def test_chunks_equal_one_piece(planar4_table):
     chunks of 834, the last one padded) gets the answers of the same batch in one piece."""
     t = planar4_table
     targets = jnp.asarray(random_targets(t.arm, 2500, seed=12))
-    solve = lambda x: coin.coin_batch(t.arm, coin.ray_arrays(t), x, 4, SolverOptions(),  # noqa: E731
-                                      coin.secondary_share(t))
+    rays, share = coin.ray_arrays(t), coin.secondary_share(t)
+    solve = lambda x: coin.coin_batch(t.arm, rays, x, 4, SolverOptions(), share)  # noqa: E731
     chunks, whole = jax.jit(lambda x: map_chunks(solve, x, 1024))(targets), solve(targets)
     for field in ("status", "iterations"):
         np.testing.assert_array_equal(getattr(chunks, field), getattr(whole, field))

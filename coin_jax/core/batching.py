@@ -39,21 +39,11 @@ class Kernel(NamedTuple):
 
 
 def map_blocks(fn: Callable, args, block: int):
-    """vmap(fn)(*args) over the leading axis, evaluated `block` rows at a time (`lax.map`
-    over blocks): a block's intermediates stay in cache, where one batch-wide vmap streams
-    every intermediate through memory (3-5x per row on a 2-core CPU for the spatial Newton
-    step and warm starts). Rows beyond a multiple of `block` are padded with copies of the
-    first row and dropped from the result."""
-    rows = jax.tree_util.tree_leaves(args)[0].shape[0]
-    block = max(1, min(block, rows))
-    pad = (-rows) % block
-
-    def split(x):
-        x = jnp.concatenate([x, jnp.repeat(x[:1], pad, 0)]) if pad else x
-        return x.reshape(-1, block, *x.shape[1:])
-
-    out = jax.lax.map(lambda a: jax.vmap(fn)(*a), jax.tree_util.tree_map(split, args))
-    return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:])[:rows], out)
+    """vmap(fn)(*args) over the leading axis in blocks of at most `block` rows
+    (`map_chunks`): a block's intermediates stay in cache, where one batch-wide vmap streams
+    every intermediate through memory (the spatial Newton init: 4 us a lane over 12,000 lanes
+    at once, 0.26 us in blocks of 64)."""
+    return map_chunks(jax.vmap(fn), args, block)
 
 
 def _iterate_blocks(kernel: Kernel, targets, state, cap, block: int):
@@ -105,19 +95,22 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
     return map_blocks(kernel.finish, (targets, q0, lam0, state), block)
 
 
-def map_chunks(solve: Callable, targets, chunk: int):
-    """solve(targets (c, d)) -> pytree of arrays with a leading task axis, over equal chunks
-    of at most `chunk` tasks one after another (jittable: `lax.map`; the last chunk padded
-    with copies of the first task): a large batch's intermediates then stay in cache. A
-    batch of at most `chunk` tasks is solve(targets)."""
-    batch = targets.shape[0]
+def map_chunks(solve: Callable, args, chunk: int):
+    """solve(*args) -> pytree of arrays with a leading row axis, over equal chunks of at most
+    `chunk` rows of args (arrays with that leading axis) one after another (jittable:
+    `lax.map`; the last chunk padded with copies of the first row, dropped from the result):
+    a large batch's intermediates then stay in cache. At most `chunk` rows: solve(*args)."""
+    batch = jax.tree_util.tree_leaves(args)[0].shape[0]
     if batch <= chunk:
-        return solve(targets)
+        return solve(*args)
     count = math.ceil(batch / chunk)
     size = math.ceil(batch / count)
-    padded = jnp.concatenate([targets, jnp.broadcast_to(
-        targets[:1], (count * size - batch, *targets.shape[1:]))])
-    out = jax.lax.map(solve, padded.reshape(count, size, *targets.shape[1:]))
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (count * size - batch, *x.shape[1:]))])
+        return x.reshape(count, size, *x.shape[1:])
+
+    out = jax.lax.map(lambda a: solve(*a), jax.tree_util.tree_map(split, args))
     return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:])[:batch], out)
 
 

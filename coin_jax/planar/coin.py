@@ -308,7 +308,7 @@ def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
         return map_chunks(lambda chunk: best_over_candidates(
             lambda t, cs0, lam0: solve_batch(kernel, t, cs0, lam0, FIRST_PASS, SWEEP_SHARE, BLOCK),
             chunk, _lookup(arm, rays, chunk, n_candidates),
-            secondary_capacity(chunk.shape[0], share)), targets, CHUNK)
+            secondary_capacity(chunk.shape[0], share)), (targets,), CHUNK)
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,
                            rays["extra_targets"], rays["extra_q"])
     return solve_candidates(arm, targets, q0, lam0, options)

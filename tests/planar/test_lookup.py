@@ -149,7 +149,7 @@ def test_chunks_equal_one_piece(planar4_table):
     targets = jnp.asarray(random_targets(t.arm, 2500, seed=12))
     rays, share = coin.ray_arrays(t), coin.secondary_share(t)
     solve = lambda x: coin.coin_batch(t.arm, rays, x, 4, SolverOptions(), share)  # noqa: E731
-    chunks, whole = jax.jit(lambda x: map_chunks(solve, x, 1024))(targets), solve(targets)
+    chunks, whole = jax.jit(lambda x: map_chunks(solve, (x,), 1024))(targets), solve(targets)
     for field in ("status", "iterations"):
         np.testing.assert_array_equal(getattr(chunks, field), getattr(whole, field))
     np.testing.assert_allclose(chunks.q, whole.q, atol=1e-12)

@@ -41,8 +41,8 @@ class Kernel(NamedTuple):
 def map_blocks(fn: Callable, args, block: int):
     """vmap(fn)(*args) over the leading axis in blocks of at most `block` rows
     (`map_chunks`): a block's intermediates stay in cache, where one batch-wide vmap streams
-    every intermediate through memory (the spatial Newton init: 4 us a lane over 12,000 lanes
-    at once, 0.26 us in blocks of 64)."""
+    every intermediate through memory (spatial11's final checks over 12,000 lanes: 41 us per
+    target at once, 27 us in blocks of 64)."""
     return map_chunks(jax.vmap(fn), args, block)
 
 

@@ -51,6 +51,9 @@ def test_notebook_runs(name, tmp_path, monkeypatch, request):
         request.getfixturevalue("example_robot")("tiago_pro")
     figures = tmp_path / "figures"
     monkeypatch.setenv("COIN_JAX_FIGURES", str(figures))
+    # the repository's examples/ (robot files): the kernel runs in tmp_path, and an installed
+    # (not editable) coin_jax lies far from the checkout
+    monkeypatch.setenv("COIN_JAX_EXAMPLES", str(NOTEBOOK_DIR.parent / "examples"))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(NOTEBOOK_DIR / name, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",

@@ -48,9 +48,10 @@ from ..core.interior import (boundary_tau, clip_multipliers, fraction_to_boundar
                              halve_until, next_barrier)
 from ..core.solution import SolverOptions, Status, all_finite, classify
 from ..spatial.chain import SpatialChain
-from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, _heights,
-                              _into_limits, multistart_seeds, tangent_min_eig)
-from ..spatial.problem import forward_kinematics, moment_scale, target_reachable, tilting_moment
+from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, into_limits,
+                              multistart_seeds, tangent_min_eig)
+from ..spatial.problem import (forward_kinematics, joint_heights, moment_scale, target_reachable,
+                              tilting_moment)
 from .support import SupportPolygon, edge_axes
 
 MAXMIN_OPTIONS = SolverOptions(tol=1e-10, max_iter=100, max_step=0.5)
@@ -96,7 +97,7 @@ def _inequalities(chain, support, floor, x):
     parts = [jnp.where(jnp.isfinite(lo), q - lo, 1.0), jnp.where(jnp.isfinite(hi), hi - q, 1.0),
              edge_margins(chain, support, q) / scale - t]
     if floor is not None:
-        parts.append((_heights(chain, q) - floor) / reach)
+        parts.append((joint_heights(chain, q) - floor) / reach)
     return jnp.concatenate(parts)
 
 
@@ -189,7 +190,7 @@ def maxmin_solve(chain: SpatialChain, support: SupportPolygon, target, q0,
     scale, reach = moment_scale(chain)
     mask = _mask(chain, support, floor)
     finite = all_finite(target, q0)
-    q = _into_limits(chain, jnp.where(finite, q0, 0.0))
+    q = into_limits(chain, jnp.where(finite, q0, 0.0))
     target = jnp.where(finite, target, 0.0)
     x = jnp.concatenate([q, (jnp.min(edge_margins(chain, support, q)) / scale - START_GAP)[None]])
     c = _inequalities(chain, support, floor, x)

@@ -18,7 +18,8 @@ from .newton import active_limits, multistart_solve, newton_solve, random_postur
 from .presets import (chain_from_planar, spatial11, spatial_preset_descriptions, spatial_presets,
                       turntable_chain)
 from .problem import (TippingAxis, axis_rotation, com_positions, constraint, forward_kinematics,
-                      joint_axes_world, joint_frames, lagrangian, lagrangian_derivatives,
+                      joint_axes_world, joint_frames, joint_heights, lagrangian,
+                      lagrangian_derivatives,
                       lateral_axis, moment_scale, moment_vector, multiplier_estimate,
                       reduced_hessian_min_eig, target_reachable, tilting_moment, tip_transform)
 from .tracking import Track, circle, line, track, trefoil
@@ -28,7 +29,8 @@ from .urdf import example_robot_urdf, load_urdf
 __all__ = [
     "METHODS", "MIN_JOINTS", "X_AXIS", "active_limits", "axis_rotation", "chain_from_planar",
     "circle", "coin_centre", "coin_solve", "com_positions", "constraint", "direction",
-    "example_robot_urdf", "forward_kinematics", "joint_axes_world", "joint_frames", "lagrangian",
+    "example_robot_urdf", "forward_kinematics", "joint_axes_world", "joint_frames", "joint_heights",
+    "lagrangian",
     "lagrangian_derivatives", "lateral_axis", "line", "load_urdf", "moment_scale",
     "moment_vector", "multiplier_estimate", "multistart_solve", "newton_solve", "pitch_reach",
     "random_targets",

@@ -37,7 +37,9 @@ bounds, G = [I; -I; A_f] with A_f = dy/dq, so the same barrier, multipliers, fra
 boundary rule and barrier update serve them; their curvature -sum z_j d^2 y_j joins the
 Hessian, and since y is nonlinear in q the step is also halved until every row stays positive
 (`core.interior.halve_until`). A start with a joint on or below the plane cannot enter the
-barrier: the task ends at 0 iterations as max_iter. The second-order test runs on the null
+barrier: the task ends at 0 iterations as max_iter. A target below the plane is unreachable
+(status); with the tip on the target above it, every straight segment between consecutive
+joint origins and the tip is above the plane too (the plane's upper side is convex). The second-order test runs on the null
 space of J, the fixed joints' rows and the active floor rows (`tangent_min_eig`). Without a
 floor (the static default) the loop traces to the same program as before, bit for bit.
 
@@ -87,7 +89,7 @@ from ..core.interior import (ACTIVE_TOL, active_in_limits, boundary_tau, clip_mu
 from ..core.selection import best_candidate, best_of
 from ..core.solution import (MULTISTART_OPTIONS, Solution, SolverOptions, all_finite, classify)
 from .chain import SpatialChain
-from .problem import (TippingAxis, joint_frames, lagrangian_derivatives, lateral_axis,
+from .problem import (TippingAxis, joint_heights, lagrangian_derivatives, lateral_axis,
                       moment_scale, multiplier_estimate, target_reachable, tilting_moment)
 
 INERTIA_SHIFT = 1e-2  # smallest Hessian shift of the inertia correction, times moment_scale
@@ -149,7 +151,7 @@ def _slack(chain, q, bounds, mask):
     b, _, floor = bounds
     c = jnp.concatenate([q, -q]) - b
     if floor is not None:
-        c = jnp.concatenate([c, _heights(chain, q) - floor])
+        c = jnp.concatenate([c, joint_heights(chain, q) - floor])
     return jnp.where(mask, c, 1.0)
 
 
@@ -168,23 +170,26 @@ def _bound_step(dq, rows=None):
 
 
 # ----------------------------------------------------------------------------- the floor
-def _heights(chain, q):
-    """The joint origins' heights y_j(q) in the base frame, (n,) m."""
-    return joint_frames(chain, q)[1][:, 1]
+def _reachable(chain, target, floor):
+    """`target_reachable`, and with a floor the target on or above it: the tip is the last
+    point of the chain, so joint origins and tip above the plane keep every straight segment
+    between them above it too."""
+    ok = target_reachable(chain, target)
+    return ok if floor is None else ok & (target[1] >= floor)
 
 
 def _floor_rows(chain, q, floor):
     """A_f = dy/dq (n, n), or None without a floor."""
-    return None if floor is None else jax.jacfwd(lambda q: _heights(chain, q))(q)
+    return None if floor is None else jax.jacfwd(lambda q: joint_heights(chain, q))(q)
 
 
 def _floor_curvature(chain, q, z_f):
     """sum_j z_j d^2 y_j / dq^2 (n, n): the floor rows' term of the barrier Lagrangian's
     Hessian (L - z^T c)."""
-    return jax.hessian(lambda q: jnp.dot(z_f, _heights(chain, q)))(q)
+    return jax.hessian(lambda q: jnp.dot(z_f, joint_heights(chain, q)))(q)
 
 
-def _into_limits(chain, q):
+def into_limits(chain, q):
     """q (n,) with every limited joint strictly inside its limits (`core.interior.into_box`)
     and the others unchanged."""
     lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
@@ -494,7 +499,7 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
 
 
 def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
-    q = _into_limits(chain, jnp.where(finite, q0, 0.0))  # keep NaNs out of the (idle) loop
+    q = into_limits(chain, jnp.where(finite, q0, 0.0))  # keep NaNs out of the (idle) loop
     lam = jnp.where(finite, lam0, 0.0)
     target = jnp.where(finite, target, 0.0)
     _, mask, floor = bounds
@@ -505,7 +510,7 @@ def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
     mu_rel = jnp.asarray(MU0, q.dtype)
     z = jnp.where(mask, mu_rel * moment_scale(chain)[0] / slack, 0.0)  # on the central path
     res = _errors(chain, grad, h, z, slack, mask, 0.0, _floor_rows(chain, q, floor))
-    active = finite & target_reachable(chain, target)
+    active = finite & _reachable(chain, target, floor)
     if floor is not None:  # a start on or below the floor cannot enter the barrier
         active = active & jnp.all(slack > 0)
     return _State(q, lam, z, mu_rel, grad, hess, h, jac, res, jnp.asarray(0),
@@ -563,7 +568,7 @@ def _finish(chain, target, q0, lam0, st: _State, options, axis, bounds) -> Solut
         rows = jnp.concatenate([st.jac, jnp.diag(fixed.astype(hess.dtype)), jnp.where(
             limit_active[2 * n:, None], _floor_rows(chain, st.q, floor), 0.0)])
         strict = tangent_min_eig(rows, hess) > STRICT_MIN * scale
-    status = classify(finite, target_reachable(chain, target),
+    status = classify(finite, _reachable(chain, target, floor),
                       jnp.isfinite(st.res) & jnp.all(jnp.isfinite(st.q)), st.singular,
                       st.res <= options.tol, strict)
     q = jnp.where(free_joints(chain.joint_limits), wrap_angle(st.q), st.q)

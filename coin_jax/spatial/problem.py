@@ -47,6 +47,11 @@ def joint_frames(chain: SpatialChain, q):
     return jnp.stack(rots), jnp.stack(poss)
 
 
+def joint_heights(chain: SpatialChain, q):
+    """The joint origins' heights y_j(q) in the base frame, (n,) m: what a floor bounds."""
+    return joint_frames(chain, q)[1][:, 1]
+
+
 def forward_kinematics(chain: SpatialChain, q):
     """Tip position P(q), (3,)."""
     rots, poss = joint_frames(chain, q)

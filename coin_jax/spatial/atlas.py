@@ -35,7 +35,7 @@ from ..core.interior import free_joints
 from ..core.solution import Solution, SolverOptions, Status
 from .chain import SpatialChain
 from .newton import random_postures, solve_candidates
-from .problem import forward_kinematics
+from .problem import forward_kinematics, joint_heights
 
 POOL = 32         # nearest samples a query's candidates are chosen from
 DISTINCT = 0.5    # rad: a candidate differs from every nearer one by this much in some joint
@@ -49,11 +49,29 @@ CHUNK = 64        # tasks per compiled batch of the training's and the hops' New
 HOP_TOL = 1e-3
 
 
-def sample_targets(chain: SpatialChain, n: int, seed: int) -> np.ndarray:
+SAMPLE_ROUNDS = 64  # draws of n postures at most, with a floor, before `sample_targets` gives up
+
+
+def sample_targets(chain: SpatialChain, n: int, seed: int, floor=None) -> np.ndarray:
     """Tips of n random postures uniform within the joint limits, (n, 3): reachable. Their
-    postures are not the seeds of a multistart with the same seed (`multistart_solve`)."""
-    q = random_postures(chain, jax.random.fold_in(jax.random.PRNGKey(seed), 1), n)
-    return np.asarray(jax.vmap(forward_kinematics, (None, 0))(chain, q))
+    postures are not the seeds of a multistart with the same seed (`multistart_solve`). With
+    a floor (a height y), only postures whose joint origins and tip are above it count
+    (drawn n at a time; ValueError if SAMPLE_ROUNDS draws do not give n)."""
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), 1)
+    tips = jax.vmap(forward_kinematics, (None, 0))
+    if floor is None:
+        return np.asarray(tips(chain, random_postures(chain, key, n)))
+    found = []
+    for round_ in range(SAMPLE_ROUNDS):
+        q = random_postures(chain, jax.random.fold_in(key, round_), n)
+        tip = np.asarray(tips(chain, q))
+        above = (np.asarray(jax.vmap(joint_heights, (None, 0))(chain, q)).min(1) > floor) \
+            & (tip[:, 1] > floor)
+        found.append(tip[above])
+        if sum(map(len, found)) >= n:
+            return np.concatenate(found)[:n]
+    raise ValueError(f"floor {floor}: only {sum(map(len, found))} of {SAMPLE_ROUNDS * n} random "
+                     f"postures of {chain.name!r} keep every joint above it; lower the floor")
 
 
 def nearest(points, queries, k: int, exclude_self: bool = False) -> np.ndarray:
@@ -134,20 +152,21 @@ _solve_from = jax.jit(solve_candidates, static_argnames="options")
 
 
 def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, axis,
-               chunk: int = CHUNK) -> Solution:
+               chunk: int = CHUNK, floor=None) -> Solution:
     """`_solve_from` in chunks of `chunk` tasks (one compiled shape per start count; the
-    last chunk padded), NumPy results."""
+    last chunk padded), NumPy results; above `floor` where given."""
     targets, q0, lam0 = (np.asarray(a) for a in (targets, q0, lam0))
+    floor = None if floor is None else jnp.asarray(floor, dtype=targets.dtype)
     return chunked(lambda i: _solve_from(chain, targets[i[:, 0]], q0[i[:, 0]], lam0[i[:, 0]],
-                                         options, axis),
+                                         options, axis, floor),
                    np.arange(len(targets))[:, None], chunk)
 
 
 def improve_by_hops(chain: SpatialChain, targets, sol: Solution, options: SolverOptions,
-                    axis) -> np.ndarray:
+                    axis, floor=None) -> np.ndarray:
     """Newton from the seam hops of the converged answers in `sol` (NumPy, updated in place
-    where a hop finds a lower eta); only tasks with a wide joint at a limit are solved.
-    Returns the mask of the improved tasks."""
+    where a hop finds a lower eta); only tasks with a wide joint at a limit are solved, above
+    `floor` where given. Returns the mask of the improved tasks."""
     improved = np.zeros(len(targets), bool)
     if not len(wide_joints(chain)):
         return improved
@@ -155,7 +174,7 @@ def improve_by_hops(chain: SpatialChain, targets, sol: Solution, options: Solver
     todo = np.flatnonzero((sol.status == Status.CONVERGED) & hop.any(1))
     if todo.size:
         lam0 = np.repeat(sol.lam[todo, None], starts.shape[1], 1)
-        found = solve_from(chain, targets[todo], starts[todo], lam0, options, axis)
+        found = solve_from(chain, targets[todo], starts[todo], lam0, options, axis, floor=floor)
         better = (found.status == Status.CONVERGED) & (found.eta < sol.eta[todo] - IMPROVE_TOL)
         for merged, new in zip(sol, found):
             merged[todo[better]] = new[better]
@@ -164,10 +183,11 @@ def improve_by_hops(chain: SpatialChain, targets, sol: Solution, options: Solver
 
 
 def refine(chain: SpatialChain, targets, sol: Solution, n_neighbours: int,
-           options: SolverOptions, axis, progress: bool = False) -> Solution:
+           options: SolverOptions, axis, progress: bool = False, floor=None) -> Solution:
     """Training rounds (module doc): each sample whose neighbourhood changed is solved again
     from its n_neighbours nearest samples' optima and from its own seam hops; a lower eta
-    replaces its answer. Stops when no sample improves (or after MAX_ROUNDS). NumPy copies."""
+    replaces its answer. Stops when no sample improves (or after MAX_ROUNDS). Above `floor`
+    where given. NumPy copies."""
     sol = Solution(*(np.array(x) for x in sol))
     targets = np.asarray(targets)
     k = min(n_neighbours, len(targets) - 1)
@@ -185,7 +205,7 @@ def refine(chain: SpatialChain, targets, sol: Solution, n_neighbours: int,
         hops, _ = seam_hops(chain, sol.q[todo])
         q0 = np.concatenate([q0, np.asarray(hops)], 1)
         lam0 = np.concatenate([lam0, np.repeat(sol.lam[todo, None], hops.shape[1], 1)], 1)
-        new = solve_from(chain, targets[todo], q0, lam0, options, axis)
+        new = solve_from(chain, targets[todo], q0, lam0, options, axis, floor=floor)
         better = (new.status == Status.CONVERGED) & (new.eta < eta[todo] - IMPROVE_TOL)
         won = todo[better]
         for merged, x in zip(sol, new):

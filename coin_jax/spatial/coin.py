@@ -121,22 +121,23 @@ def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=N
 
 def coin_lanes(chain, data: WarmStartData, centre, targets, options, axis,
                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
-               n_neighbours: int | None = None) -> Solution:
+               n_neighbours: int | None = None, floor=None) -> Solution:
     """Every warm start of every target (T, 3) (`warm_starts`, in blocks) solved as one
-    compacted Newton batch: a Solution (T, C, ...) (`newton.solve_lanes`)."""
+    compacted Newton batch, above `floor` where given: a Solution (T, C, ...)
+    (`newton.solve_lanes`; a start with a joint below the floor ends at 0 iterations)."""
     q0, lam0 = map_blocks(lambda t: warm_starts(chain, data, centre, t, axis, n_candidates,
                                                 over_the_top, n_neighbours), (targets,), BLOCK)
-    return solve_lanes(chain, targets, q0, lam0, options, axis)
+    return solve_lanes(chain, targets, q0, lam0, options, axis, floor)
 
 
 @jax.jit(static_argnames=("options", "n_candidates", "over_the_top", "n_neighbours"))
 def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
-               n_neighbours: int | None = None):
+               n_neighbours: int | None = None, floor=None):
     """`coin_lanes`, then the lowest-eta converged strict minimum per target
     (`best_candidate`)."""
     return best_candidate(coin_lanes(chain, data, centre, targets, options, axis, n_candidates,
-                                     over_the_top, n_neighbours))
+                                     over_the_top, n_neighbours, floor))
 
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
@@ -151,7 +152,9 @@ def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
         directly and over the top, and the n_neighbours nearest samples), all in one batch;
         the lowest-eta converged minimum wins.
     paper: the x-axis ray alone (Fig 7's warm start), turned directly and over the top (ray
-        tables only)."""
+        tables only).
+    A table trained with a floor (`table.floor`) is solved above it: every joint origin
+    stays above the plane, and a target below it is unreachable."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     if n_candidates < 1:
@@ -161,9 +164,11 @@ def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
     axis = lateral_axis() if axis is None else axis
     paper = method == "paper"
     data, centre = table.paper_fit() if paper else table.device, jnp.asarray(table.centre)
+    floor = None if table.floor is None else jnp.asarray(table.floor, jnp.result_type(float))
     return chunked(
         lambda t: coin_batch(table.arm, data, centre, jnp.asarray(t), options, axis,
-                             1 if paper else n_candidates, paper or over_the_top, n_neighbours),
+                             1 if paper else n_candidates, paper or over_the_top, n_neighbours,
+                             floor),
         check_targets(targets), CHUNK)
 
 
@@ -183,7 +188,8 @@ def solve_with_fallback(table: SpatialTable, targets, *, method: str = "coin",
                               n_neighbours=n_neighbours))
     axis = lateral_axis() if axis is None else axis
     if method != "paper":
-        improve_by_hops(table.arm, targets, sol, options, axis)
+        improve_by_hops(table.arm, targets, sol, options, axis, table.floor)
     path = retry_failures(sol, targets, lambda t: multistart_solve(
-        table.arm, t, n_seeds=fallback_seeds, seed=seed, progress=progress, axis=axis))
+        table.arm, t, n_seeds=fallback_seeds, seed=seed, progress=progress, axis=axis,
+        floor=table.floor))
     return sol, path

@@ -61,14 +61,14 @@ class Track(NamedTuple):
 
 
 @jax.jit(static_argnames=("options",))
-def _continuation(chain, fit, centre, points, options, axis):
+def _continuation(chain, fit, centre, points, options, axis, floor):
     q0, lam0 = warm_starts(chain, fit, centre, points[0], axis)
-    first = jax.vmap(newton_solve, (None, None, 0, 0, None, None))(chain, points[0], q0, lam0,
-                                                                   options, axis)
+    first = jax.vmap(newton_solve, (None, None, 0, 0, None, None, None))(
+        chain, points[0], q0, lam0, options, axis, floor)
     first = best_of(first)
 
     def follow(prev, point):
-        sol = newton_solve(chain, point, prev.q, prev.lam, options, axis)
+        sol = newton_solve(chain, point, prev.q, prev.lam, options, axis, floor)
         return sol, sol
 
     _, rest = jax.lax.scan(follow, first, points[1:])
@@ -77,14 +77,16 @@ def _continuation(chain, fit, centre, points, options, axis):
 
 def track(table: SpatialTable, points, mode: str = "coin",
           options: SolverOptions = SolverOptions(), axis=None) -> Track:
-    """Solve every waypoint (P, 3) of a trajectory; see the module doc for the modes."""
+    """Solve every waypoint (P, 3) of a trajectory; see the module doc for the modes. Above
+    the table's floor where it has one (`SpatialTable.floor`)."""
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
     points = check_targets(points)
     axis = lateral_axis() if axis is None else axis
     # coin mode is coin_solve itself: one compilation serves both
     sol = coin_solve(table, points, options=options, axis=axis) if mode == "coin" else \
-        _continuation(table.arm, table.device, jnp.asarray(table.centre), points, options, axis)
+        _continuation(table.arm, table.device, jnp.asarray(table.centre), points, options, axis,
+                      None if table.floor is None else jnp.asarray(table.floor))
     sol = Solution(*(np.asarray(x) for x in sol))
     q = np.cumsum(np.concatenate([sol.q[:1], np.asarray(wrap_angle(np.diff(sol.q, axis=0)))]), 0)
     jumps = np.zeros(len(points), bool)

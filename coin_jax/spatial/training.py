@@ -63,7 +63,8 @@ class SpatialTable:
 
     Ray k points along directions[k] (ray 0: the x-axis, the paper's training axis); samples
     without a strict minimum have NaN eta and are left out of the fit. The extra samples are
-    answers the fallback found online (`with_extra_samples`)."""
+    answers the fallback found online (`with_extra_samples`). A table trained with a floor
+    keeps its joint origins above it, and COIN solves above it too (`floor`)."""
 
     KIND: ClassVar[str] = "spatial"
     arm: SpatialChain
@@ -84,6 +85,7 @@ class SpatialTable:
     atlas_q: np.ndarray | None = None  # (A, n); None: no atlas
     atlas_lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     atlas_eta: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    floor: float | None = None  # height y every joint origin was kept above; None: no floor
 
     def __post_init__(self):
         for field in ("extra_q", "atlas_q"):
@@ -119,14 +121,15 @@ class SpatialTable:
 
     def describe(self) -> str:
         """One line on what the table holds (the CLI prints it)."""
+        floor = "" if self.floor is None else f", joints above the floor y = {self.floor:g} m"
         if self.kind == "atlas":
             return (f"an atlas of {len(self.atlas_eta)} optimal postures ({self.n_seeds} "
-                    f"seeds each, then neighbour rounds) over the workspace")
+                    f"seeds each, then neighbour rounds) over the workspace{floor}")
         residual = float(np.max(np.asarray(self.fits.residual)[..., :self.arm.n]))
         return (f"{len(self.radii)} samples x {self.n_seeds} seeds on {len(self.directions)} "
                 f"rays from the COIN centre {np.round(self.centre, 4).tolist()}, "
                 f"R = {self.radii[0]:.3f}...{self.radii[-1]:.3f} m, {int(np.sum(self.jumps))} "
-                f"family jumps; max fit residual q {residual:.2e} rad")
+                f"family jumps{floor}; max fit residual q {residual:.2e} rad")
 
     def with_extra_samples(self, targets, q, lam) -> "SpatialTable":
         """A table that also remembers these solved targets (T, 3), postures (T, n) and
@@ -160,6 +163,7 @@ class SpatialTable:
         n = chain.n
         if self.kind not in KINDS:
             raise ValueError(f"kind: expected one of {KINDS}, got {self.kind!r}")
+        check_floor(self.floor)
         a = len(self.atlas_eta)
         if np.shape(self.atlas_eta) != (a,) or np.shape(self.atlas_targets) != (a, 3) or \
                 np.shape(self.atlas_q) != (a, n) or np.shape(self.atlas_lam) != (a, 3):
@@ -197,14 +201,16 @@ def default_radii(chain: SpatialChain, n_samples: int) -> np.ndarray:
 
 
 @jax.jit(static_argnames="options")
-def _newton_rays(chain, targets, q0, lam0, options):
-    return jax.vmap(newton_solve, (None, 0, 0, 0, None))(chain, targets, q0, lam0, options)
+def _newton_rays(chain, targets, q0, lam0, options, floor):
+    return jax.vmap(newton_solve, (None, 0, 0, 0, None, None, None))(
+        chain, targets, q0, lam0, options, None, floor)
 
 
-def _continue_rays(chain, targets, found, q, lam, eta):
+def _continue_rays(chain, targets, found, q, lam, eta, floor=None):
     """Continuation along every ray at once (each sample warm-started from the ray's previous
     found one): it keeps the branch wherever it reaches the multistart optimum (docs/design.md
     fact 1); angles are unwrapped along each ray. Arrays (K, S, ...), updated copies."""
+    floor = None if floor is None else jnp.asarray(floor, dtype=float)
     q, lam, eta = q.copy(), lam.copy(), eta.copy()
     free = ~np.any(np.isfinite(np.asarray(chain.joint_limits)), axis=1)  # (n,) unbounded joints
     k_rays = np.arange(len(targets))
@@ -213,7 +219,7 @@ def _continue_rays(chain, targets, found, q, lam, eta):
         go = found[:, s] & (prev >= 0)
         p = np.maximum(prev, 0)
         cont = _newton_rays(chain, jnp.asarray(targets[:, s]), jnp.asarray(q[k_rays, p]),
-                            jnp.asarray(lam[k_rays, p]), MULTISTART_OPTIONS)
+                            jnp.asarray(lam[k_rays, p]), MULTISTART_OPTIONS, floor)
         take = go & (np.asarray(cont.status) == Status.CONVERGED) & \
             (np.asarray(cont.eta) <= eta[:, s] + SAME_ETA_TOL)
         q[take, s], lam[take, s], eta[take, s] = (np.asarray(x)[take] for x in
@@ -225,26 +231,33 @@ def _continue_rays(chain, targets, found, q, lam, eta):
     return q, lam, eta
 
 
-def default_kind(chain: SpatialChain) -> str:
-    """rays for a chain with a COIN centre and no finite joint limit (the paper's setting),
-    else atlas (module doc)."""
+def default_kind(chain: SpatialChain, floor: float | None = None) -> str:
+    """rays for a chain with a COIN centre, no finite joint limit and no floor (the paper's
+    setting), else atlas (module doc). A floor breaks the symmetry the rays rely on: a
+    posture turned about the centre can put a joint through it. On turntable4 above a floor
+    0.25 m below its base (300 random targets above it, against a 32-seed multistart with the
+    floor), a 24-radius x 64-seed ray table reached the optimum on 98.3 %, missing 5 of the 11
+    targets where the floor is active; a 1,024-sample atlas on all of them."""
     limited = bool(np.isfinite(np.asarray(chain.joint_limits)).any())
-    return "rays" if has_coin_centre(chain) and not limited else "atlas"
+    return "rays" if has_coin_centre(chain) and not limited and floor is None else "atlas"
 
 
-def training_defaults(chain: SpatialChain, kind: str | None = None) -> tuple[int, int]:
-    """(n_samples, n_seeds) that `train` uses for this chain (and kind)."""
-    return DEFAULTS[kind or default_kind(chain)]
+def training_defaults(chain: SpatialChain, kind: str | None = None,
+                      floor: float | None = None) -> tuple[int, int]:
+    """(n_samples, n_seeds) that `train` uses for this chain (and kind, and floor)."""
+    return DEFAULTS[kind or default_kind(chain, floor)]
 
 
 def train(chain: SpatialChain, *, kind: str | None = None, n_samples: int | None = None,
           n_seeds: int | None = None, degree: int = 10, seed: int = 0, progress: bool = False,
-          radii=None, directions=None) -> SpatialTable:
+          radii=None, directions=None, floor: float | None = None) -> SpatialTable:
     """Train a table of `kind` (default `default_kind`): "rays" (`train_rays`: n_samples
     radii per ray, `radii` and `directions` as there) or "atlas" (`train_atlas`: n_samples
-    targets). Defaults of n_samples and n_seeds per kind: `DEFAULTS`. `progress` reports on
-    stderr."""
-    kind = kind or default_kind(chain)
+    targets). Defaults of n_samples and n_seeds per kind: `DEFAULTS`. With `floor` (a height
+    y in the base frame) every sample keeps its joint origins above that plane, and the table
+    remembers it: `coin.coin_solve` solves above it too. `progress` reports on stderr."""
+    floor = check_floor(floor)
+    kind = kind or default_kind(chain, floor)
     if kind not in KINDS:
         raise ValueError(f"kind: expected one of {KINDS}, got {kind!r}")
     samples, seeds = DEFAULTS[kind]
@@ -253,22 +266,38 @@ def train(chain: SpatialChain, *, kind: str | None = None, n_samples: int | None
         if radii is not None or directions is not None:
             raise ValueError("radii, directions: only for a table of kind 'rays'")
         return train_atlas(chain, n_samples=samples, n_seeds=seeds, seed=seed,
-                           progress=progress)
+                           progress=progress, floor=floor)
     return train_rays(chain, n_samples=samples, n_seeds=seeds, degree=degree, seed=seed,
-                      progress=progress, radii=radii, directions=directions)
+                      progress=progress, radii=radii, directions=directions, floor=floor)
+
+
+def check_floor(floor) -> float | None:
+    """None, or the floor's height as a finite float (ValueError naming `floor`)."""
+    if floor is None:
+        return None
+    try:
+        value = float(floor)
+    except (TypeError, ValueError):
+        raise ValueError(f"floor: expected a height in m, got {floor!r}") from None
+    if not np.isfinite(value):
+        raise ValueError(f"floor: expected a finite height in m, got {floor!r}")
+    return value
 
 
 def train_atlas(chain: SpatialChain, *, n_samples: int, n_seeds: int, seed: int = 0,
-                n_neighbours: int = ATLAS_NEIGHBOURS, progress: bool = False) -> SpatialTable:
+                n_neighbours: int = ATLAS_NEIGHBOURS, progress: bool = False,
+                floor: float | None = None) -> SpatialTable:
     """An atlas (`atlas` module doc): n_samples targets, the tips of random postures within
-    the limits; a multistart of n_seeds at each, then neighbour rounds (`atlas.refine`)
-    until no sample improves. Samples where nothing converged are dropped."""
+    the limits (and above `floor`); a multistart of n_seeds at each, then neighbour rounds
+    (`atlas.refine`) until no sample improves. Samples where nothing converged are dropped."""
     if n_samples < 2:
         raise ValueError(f"n_samples: an atlas needs at least 2 samples, got {n_samples}")
-    targets = sample_targets(chain, n_samples, seed)
-    sol = multistart_solve(chain, targets, n_seeds=n_seeds, seed=seed, progress=progress)
+    floor = check_floor(floor)
+    targets = sample_targets(chain, n_samples, seed, floor)
+    sol = multistart_solve(chain, targets, n_seeds=n_seeds, seed=seed, progress=progress,
+                           floor=floor)
     sol = refine(chain, targets, sol, n_neighbours, MULTISTART_OPTIONS, lateral_axis(),
-                 progress)
+                 progress, floor)
     ok = sol.status == Status.CONVERGED
     if not ok.any():
         raise ValueError(f"training: the multistart found no minimum at any of {n_samples} "
@@ -278,7 +307,7 @@ def train_atlas(chain: SpatialChain, *, n_samples: int, n_seeds: int, seed: int 
                         np.zeros((0, 0, 3)), np.zeros((0, 0)), np.zeros((0, 0), bool),
                         _no_fits(n, 0), n_seeds, np.zeros((0, 3)), kind="atlas",
                         atlas_targets=targets[ok], atlas_q=sol.q[ok], atlas_lam=sol.lam[ok],
-                        atlas_eta=sol.eta[ok])
+                        atlas_eta=sol.eta[ok], floor=floor)
 
 
 def _no_fits(n: int, degree: int) -> PolyFit:
@@ -289,7 +318,7 @@ def _no_fits(n: int, degree: int) -> PolyFit:
 
 def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
                degree: int = 10, seed: int = 0, progress: bool = False, radii=None,
-               directions=None) -> SpatialTable:
+               directions=None, floor: float | None = None) -> SpatialTable:
     """Train along rays from the COIN centre (eq 19): multistart at every radius of every ray
     (one batched call), then continuation along each ray keeps the branch wherever it reaches
     the multistart optimum; jumps split each ray's piecewise fit (`core.fits`).
@@ -297,7 +326,9 @@ def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
     directions: (K, 3), ray 0 the x-axis; default `sphere_directions()` (22 rays);
     `X_AXIS` is the paper's single ray. Outermost radii where no ray has a strict minimum
     (beyond the true reach) are dropped, as are rays other than ray 0 with fewer than two
-    minima; ValueError if the x-axis has fewer than two. `progress` shows a bar on stderr."""
+    minima; ValueError if the x-axis has fewer than two. Above `floor` where given (rays
+    into the floor end where their samples do). `progress` shows a bar on stderr."""
+    floor = check_floor(floor)
     centre = coin_centre(chain)
     directions = sphere_directions() if directions is None else check_directions(directions)
     radii = default_radii(chain, n_samples) if radii is None else np.asarray(radii, dtype=float)
@@ -306,7 +337,7 @@ def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
         raise ValueError(f"radii: expected at least 2 increasing positive radii, got {radii}")
     targets = centre + radii[None, :, None] * directions[:, None, :]
     ref = multistart_solve(chain, targets.reshape(-1, 3), n_seeds=n_seeds, seed=seed,
-                           progress=progress)
+                           progress=progress, floor=floor)
     shape = targets.shape[:2]
     found = (ref.status == Status.CONVERGED).reshape(shape)
     if found[0].sum() < 2:
@@ -319,7 +350,7 @@ def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
     found, targets = found[rays, :keep], targets[rays, :keep]
     q, lam, eta = (np.asarray(x).reshape(*shape, -1)[rays, :keep]
                    for x in (ref.q, ref.lam, ref.eta))
-    q, lam, eta = _continue_rays(chain, targets, found, q, lam, eta[..., 0])
+    q, lam, eta = _continue_rays(chain, targets, found, q, lam, eta[..., 0], floor)
     q[~found], lam[~found], eta[~found] = np.nan, np.nan, np.nan
     radii = radii[:keep]
     fits, jumps = [], np.zeros(found.shape, bool)
@@ -329,4 +360,4 @@ def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
         fits.append(fit)
         jumps[k, ok[starts]] = True
     return SpatialTable(chain, centre, radii, q, lam, eta, jumps, stack_fits(fits), n_seeds,
-                        directions[rays])
+                        directions[rays], floor=floor)

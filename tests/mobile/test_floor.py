@@ -1,6 +1,7 @@
 """The floor as inequality constraints of the spatial interior point (`newton_solve(...,
-floor=)`, the multistart, `mobile.maxmin_solve`): every joint origin stays above the plane,
-against SLSQP on the same problem from random starts (another generator and seed)."""
+floor=)`, the multistart, `mobile.maxmin_solve`, training and COIN): every joint origin stays
+above the plane, against SLSQP on the same problem from random starts (another generator
+and seed) and against the multistart with the floor."""
 
 from pathlib import Path
 
@@ -13,8 +14,10 @@ from slsqp_reference import (REFERENCE_TOL, check_against_reference, heights, lo
 
 from coin_jax import mobile
 from coin_jax.core.solution import Status
-from coin_jax.spatial import newton_solve
+from coin_jax.spatial import coin_solve, newton_solve, spatial_presets, train
+from coin_jax.spatial.atlas import sample_targets
 from coin_jax.spatial.newton import multistart_solve
+from coin_jax.spatial.training import SpatialTable, check_floor, default_kind
 
 DATA = Path(__file__).parent / "data"
 EXAMPLES = Path(__file__).parents[2] / "examples" / "robots"
@@ -35,6 +38,22 @@ def test_a_start_below_the_floor_does_not_enter_the_barrier():
     assert int(sol.status[0]) == Status.CONVERGED
     assert float(jnp.min(heights(chain, sol.q[0]))) >= 0.5 - HEIGHT_TOL
     assert int(sol.status[1]) == Status.MAX_ITER and int(sol.iterations[1]) == 0
+    # the tip is the chain's last point: a target below the plane is unreachable
+    below = jax.jit(solve)(q0[:1], jnp.asarray(0.6))
+    assert int(below.status[0]) == Status.UNREACHABLE and int(below.iterations[0]) == 0
+
+
+def test_a_floor_makes_the_table_an_atlas_and_is_checked():
+    """Turning a posture about the COIN centre can put a joint through the floor, so a
+    floor makes the default table an atlas; the floor is a finite height."""
+    chain = spatial_presets()["turntable4"]
+    assert default_kind(chain) == "rays" and default_kind(chain, -0.25) == "atlas"
+    assert check_floor(None) is None and check_floor(np.float32(0.5)) == 0.5
+    for bad in (np.nan, np.inf, "low", [0.1, 0.2]):
+        with pytest.raises(ValueError, match="floor: expected a"):
+            check_floor(bad)
+    with pytest.raises(ValueError, match="floor 5.0: only 0 of 256 random postures"):
+        sample_targets(chain, 4, 0, floor=5.0)  # above every point the arm reaches
 
 
 @pytest.mark.slow
@@ -76,3 +95,31 @@ def test_tiago_with_a_floor_matches_slsqp(example_robot):
     best = mobile.maxmin_multistart(chain, robot.support, targets, n_seeds=32, floor=0.6)
     assert all(float(jnp.min(heights(chain, q))) >= 0.6 - HEIGHT_TOL for q in best.q)
     check_against_reference(chain, robot.support, targets, best, 48, seed=1, floor=0.6)
+
+
+@pytest.mark.slow
+def test_coin_above_the_floor_is_global(tmp_path):
+    """turntable4 (no joint limits) above a floor 0.25 m below its base: an atlas trained
+    with the floor (1,024 samples x 32 seeds) reaches the optimum of a 32-seed multistart
+    with the floor (another seed) on every one of 300 random targets above it, the floor
+    active on some; every answer keeps its joints above the floor; a saved table keeps its
+    floor, and a target below it is unreachable."""
+    chain, floor = spatial_presets()["turntable4"], -0.25
+    table = train(chain, n_samples=1024, n_seeds=32, floor=floor)
+    assert table.kind == "atlas" and table.floor == floor
+    lowest = jax.vmap(lambda q: jnp.min(heights(chain, q)))
+    assert float(jnp.min(lowest(table.atlas_q))) >= floor - HEIGHT_TOL
+    table.save(tmp_path / "t.npz")
+    assert SpatialTable.load(tmp_path / "t.npz").floor == floor
+    targets = np.concatenate([sample_targets(chain, 300, 7, floor), [[0.5, floor - 0.1, 0.2]]])
+    sol = coin_solve(table, targets)
+    ref = multistart_solve(chain, targets, n_seeds=32, seed=3, floor=floor)
+    free = multistart_solve(chain, targets[:-1], n_seeds=32, seed=3)
+    status, eta = np.asarray(sol.status), np.asarray(sol.eta)
+    assert np.all(status[:-1] == Status.CONVERGED) and status[-1] == Status.UNREACHABLE
+    assert np.all(np.asarray(ref.status[:-1]) == Status.CONVERGED)
+    assert float(jnp.min(lowest(sol.q[:-1]))) >= floor - HEIGHT_TOL
+    missed = np.flatnonzero(eta[:-1] > np.asarray(ref.eta[:-1]) + REFERENCE_TOL)
+    assert missed.size == 0, (missed, eta[missed], np.asarray(ref.eta)[missed])
+    active = np.asarray(lowest(free.q)) < floor
+    assert active.sum() >= 5  # the floor matters: the unconstrained optima go through it

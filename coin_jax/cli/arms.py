@@ -6,21 +6,41 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .options import positive_int
+from .options import finite_float, positive_int
 
 TRAINING_DEFAULTS = {"PlanarArm": {"samples": 200, "seeds": 1024}}  # spatial: per table kind
 
 
-def add_arm_options(parser, arm_help: str, required: bool = False) -> None:
-    """--arm, and --tip / --base for a URDF arm."""
-    parser.add_argument("--arm", required=required, help=arm_help)
+def add_arm_options(parser, arm_help: str, required: bool = False, robot: bool = False) -> None:
+    """--arm, and --tip / --base for a URDF arm; with `robot`, --robot ROBOT.json instead of
+    --arm."""
+    arms = parser.add_mutually_exclusive_group(required=required) if robot else parser
+    arms.add_argument("--arm", required=required and not robot, help=arm_help)
+    if robot:
+        arms.add_argument("--robot", help="robot file (JSON, docs/mobile.md): its arm in the "
+                                          "robot frame, above its floor unless --floor says")
     parser.add_argument("--tip", help="tip link of a URDF arm (required with ROBOT.urdf)")
     parser.add_argument("--base", help="base link of a URDF arm (default: the root link)")
 
 
+def arm_and_floor(args):
+    """(arm, floor) of --arm or --robot (the robot file's arm and floor), with --floor and
+    --ignore-limits applied; arm None where neither is given. ValueError naming the file."""
+    if getattr(args, "robot", None):
+        if args.tip or args.base:
+            raise ValueError("--tip/--base: only for a URDF arm; a robot file names its own")
+        from ..api import without_limits
+        from ..mobile import load_robot
+        robot = load_robot(args.robot)
+        floor = float(robot.support.floor) if args.floor is None else args.floor
+        return (without_limits(robot.arm) if args.ignore_limits else robot.arm), floor
+    arm = resolve_arm(args.arm, args.tip, args.base, args.ignore_limits) if args.arm else None
+    return arm, args.floor
+
+
 def add_training_options(parser, seeds_help: str = "multistart seeds per training sample",
                          devices: bool = True) -> None:
-    """--samples, --seeds, --degree, --ignore-limits (and --devices)."""
+    """--samples, --seeds, --degree, --ignore-limits, --floor (and --devices)."""
     from ..spatial.training import DEFAULTS
     planar, (ray_samples, ray_seeds), (atlas_samples, atlas_seeds) = \
         TRAINING_DEFAULTS["PlanarArm"], DEFAULTS["rays"], DEFAULTS["atlas"]
@@ -34,6 +54,10 @@ def add_training_options(parser, seeds_help: str = "multistart seeds per trainin
     parser.add_argument("--degree", type=int, default=10, help="polynomial degree (default 10)")
     parser.add_argument("--ignore-limits", action="store_true",
                         help="solve without the arm's joint limits (default: respect them)")
+    parser.add_argument("--floor", type=finite_float, metavar="Y",
+                        help="spatial arms: keep every joint origin (and the tip) above the "
+                             "plane y = Y of the base frame, m; a table remembers it "
+                             "(default: no floor)")
     if devices:
         parser.add_argument("--devices", help="planar arms: shard over JAX devices: all, local, "
                                               "a count, or ids like 0,2, (default: one device)")
@@ -75,13 +99,28 @@ def resolve_arm(spec: str, tip: str | None = None, base: str | None = None,
     return without_limits(arm) if ignore_limits else arm
 
 
-def training_options(arm, samples: int | None, seeds: int | None) -> tuple[int, int]:
-    """--samples / --seeds, or the defaults of the arm's kind (spatial: of its table kind)."""
+def training_options(arm, samples: int | None, seeds: int | None,
+                     floor: float | None = None) -> tuple[int, int]:
+    """--samples / --seeds, or the defaults of the arm's kind (spatial: of its table kind,
+    which --floor makes an atlas)."""
     from ..spatial import SpatialChain
     from ..spatial.training import training_defaults
-    default_samples, default_seeds = training_defaults(arm) if isinstance(arm, SpatialChain) \
-        else TRAINING_DEFAULTS["PlanarArm"].values()
+    default_samples, default_seeds = training_defaults(arm, floor=floor) \
+        if isinstance(arm, SpatialChain) else TRAINING_DEFAULTS["PlanarArm"].values()
     return samples or default_samples, seeds or default_seeds
+
+
+def check_floor(arm, floor: float | None, table=None, table_path=None) -> None:
+    """--floor: for spatial arms only, and a --table must have been trained above it."""
+    from ..spatial import SpatialChain
+    if floor is None:
+        return
+    if not isinstance(arm, SpatialChain):
+        raise ValueError(f"--floor: only for spatial arms, not for the planar arm {arm.name!r}")
+    if table is not None and table.floor != floor:
+        trained = "without a floor" if table.floor is None else f"above y = {table.floor:g}"
+        raise ValueError(f"floor {floor:g}: {table_path} was trained {trained}; train it "
+                         f"again with --floor {floor:g}")
 
 
 def devices_for(arm, spec: str | None):
@@ -96,9 +135,14 @@ def devices_for(arm, spec: str | None):
     return resolve_devices(spec)
 
 
-def train_table(arm, samples: int, seeds: int, degree: int = 10, devices=None):
-    """Train `arm`'s table with a progress bar on stderr (planar: sharded over `devices`)."""
+def train_table(arm, samples: int, seeds: int, degree: int = 10, devices=None,
+                floor: float | None = None):
+    """Train `arm`'s table with a progress bar on stderr (planar: sharded over `devices`;
+    spatial: above `floor` where given)."""
     from ..api import train
+    if floor is not None:
+        return train(arm, n_samples=samples, n_seeds=seeds, degree=degree, progress=True,
+                     floor=floor)
     if devices is None:
         return train(arm, n_samples=samples, n_seeds=seeds, degree=degree, progress=True)
     import functools
@@ -109,11 +153,14 @@ def train_table(arm, samples: int, seeds: int, degree: int = 10, devices=None):
 
 
 def table_for(arm, table_path: str | None, samples: int, seeds: int, degree: int = 10,
-              devices=None):
-    """--table checked against the arm, or, without --table, a freshly trained table."""
+              devices=None, floor: float | None = None):
+    """--table checked against the arm (and --floor), or, without --table, a freshly
+    trained table."""
     from ..api import load_table
     if table_path:
-        return load_table(table_path, arm)
+        table = load_table(table_path, arm)
+        check_floor(arm, floor, table, table_path)
+        return table
     print(f"no --table given: training {arm.name} ({samples} samples x {seeds} seeds; save a "
           "table with `coin-jax train` to skip this)", file=sys.stderr)
-    return train_table(arm, samples, seeds, degree, devices)
+    return train_table(arm, samples, seeds, degree, devices, floor)

@@ -12,8 +12,8 @@ import itertools
 
 import numpy as np
 
-from .arms import (add_arm_options, add_training_options, devices_for, resolve_arm, table_for,
-                   training_options)
+from .arms import (add_arm_options, add_training_options, arm_and_floor, check_floor,
+                   devices_for, table_for, training_options)
 from .options import check_output_file, positive_int
 
 METHODS = ("coin", "paper", "multistart")
@@ -22,7 +22,7 @@ METHODS = ("coin", "paper", "multistart")
 def add_parser(subparsers) -> None:
     s = subparsers.add_parser("solve", help="solve the targets of a CSV")
     add_arm_options(s, "preset name, ARM.json or ROBOT.urdf (with --tip); optional with "
-                       "--table, checked against it")
+                       "--table, checked against it", robot=True)
     s.add_argument("--tasks", required=True,
                    help="TASKS.csv with header px,py (planar) or px,py,pz (spatial)")
     s.add_argument("--out", required=True, help="OUT.csv to write")
@@ -39,15 +39,17 @@ def add_parser(subparsers) -> None:
 
 
 def _arm_and_table(args):
-    """(arm, table or None): --arm, and --table checked against it (trained later if absent)."""
+    """(arm, table or None, floor): --arm or --robot, and --table checked against it (trained
+    later if absent); a table solves above its own floor."""
     from ..api import load_table
-    if not args.arm and not args.table:
-        raise ValueError("--arm or --table is required")
-    if not args.arm and args.ignore_limits:
+    if not (args.arm or args.robot or args.table):
+        raise ValueError("--arm or --table is required (or --robot)")
+    if not (args.arm or args.robot) and args.ignore_limits:
         raise ValueError("--ignore-limits: needs --arm (a --table is used as it was trained)")
-    arm = resolve_arm(args.arm, args.tip, args.base, args.ignore_limits) if args.arm else None
+    arm, floor = arm_and_floor(args)
     table = load_table(args.table, arm) if args.table else None
-    return (arm or table.arm), table
+    check_floor(arm or table.arm, floor, table, args.table)
+    return (arm or table.arm), table, (floor if table is None else getattr(table, "floor", None))
 
 
 def run(args) -> None:
@@ -57,23 +59,24 @@ def run(args) -> None:
 
     if args.update_table and (args.method != "coin" or not args.table):
         raise ValueError("--update-table: needs --table and --method coin")
-    arm, table = _arm_and_table(args)
+    arm, table, floor = _arm_and_table(args)
     if args.method == "paper" and bool(np.isfinite(np.asarray(arm.joint_limits)).any()):
         raise ValueError("--method paper: the paper's method has no joint limits; use "
                          "--ignore-limits or another method")
-    samples, seeds = training_options(arm, args.samples, args.seeds)
+    samples, seeds = training_options(arm, args.samples, args.seeds, floor)
     devices = devices_for(arm, args.devices)
     check_output_file(args.out)
     chunks = iter_tasks(args.tasks, args.chunk, arm_kind(arm))
     first = next(chunks)  # the header and first rows are checked before any training
     if table is None and args.method != "multistart":
-        table = table_for(arm, None, samples, seeds, args.degree, devices)
+        table = table_for(arm, None, samples, seeds, args.degree, devices, floor)
     solve_coin, search = _sharded(devices) if devices else (coin_solve, multistart_solve)
 
     def solve_batch(targets):
         path = np.zeros(len(targets), np.int8)
         if args.method == "multistart":
-            sol = search(arm, targets, n_seeds=seeds)
+            sol = search(arm, targets, n_seeds=seeds, **({} if floor is None else
+                                                           {"floor": floor}))
         elif args.method == "paper":
             sol = as_numpy(solve_coin(table, targets, method="paper"))
         else:

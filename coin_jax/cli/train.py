@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arms import (add_arm_options, add_training_options, devices_for, resolve_arm,
-                   train_table, training_options)
+from .arms import (add_arm_options, add_training_options, arm_and_floor, check_floor,
+                   devices_for, train_table, training_options)
 from .options import check_output_file
 
 
 def add_parser(subparsers) -> None:
     t = subparsers.add_parser("train", help="train along rays (planar or spatial) and save a table")
-    add_arm_options(t, "preset name, ARM.json or ROBOT.urdf (with --tip)", required=True)
+    add_arm_options(t, "preset name, ARM.json or ROBOT.urdf (with --tip)", required=True,
+                    robot=True)
     t.add_argument("--out", required=True, help="TABLE.npz to write")
     add_training_options(t)
     t.set_defaults(func=run)
@@ -19,11 +20,12 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> None:
     from ..planar import PlanarArm
-    arm = resolve_arm(args.arm, args.tip, args.base, args.ignore_limits)
-    samples, seeds = training_options(arm, args.samples, args.seeds)
+    arm, floor = arm_and_floor(args)
+    check_floor(arm, floor)
+    samples, seeds = training_options(arm, args.samples, args.seeds, floor)
     devices = devices_for(arm, args.devices)
     check_output_file(args.out)
-    table = train_table(arm, samples, seeds, args.degree, devices)
+    table = train_table(arm, samples, seeds, args.degree, devices, floor)
     table.save(args.out)
     if isinstance(arm, PlanarArm):
         residual = float(np.max(np.asarray(table.fits.residual)[..., :arm.n]))

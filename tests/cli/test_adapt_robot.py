@@ -76,3 +76,34 @@ def test_tiago_pro(tmp_path, example_robot):
     s = json.loads((out / "summary.json").read_text())
     assert s["baseline"]["tipped_over"] and s["adapted"]["solver_failures"] == 0
     assert s["adapted"]["min_margin"] > s["baseline"]["min_margin"]
+
+
+@pytest.mark.slow  # about 70 s on 2 cores: an atlas above the floor, then COIN on it
+def test_train_and_solve_a_robot_file_above_its_floor(tmp_path, capsys):
+    """`train --robot` trains the robot file's arm (in the robot frame) above its floor;
+    `solve --robot --table` solves above it; a target below the floor is unreachable."""
+    import jax.numpy as jnp
+
+    from coin_jax import mobile, spatial
+    table, tasks, out = tmp_path / "cart.npz", tmp_path / "tasks.csv", tmp_path / "out.csv"
+    assert main(["train", "--robot", str(CART), "--samples", "64", "--seeds", "8",
+                 "--out", str(table)]) == 0
+    assert "joints above the floor y = 0 m" in capsys.readouterr().out
+    tasks.write_text("px,py,pz\n0.7,0.55,0.0\n0.6,0.7,0.2\n0.5,-0.1,0.0\n")
+    assert main(["solve", "--robot", str(CART), "--table", str(table), "--tasks", str(tasks),
+                 "--out", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [r["status"] for r in rows] == ["converged", "converged", "unreachable"]
+    arm = mobile.load_robot(CART).arm
+    for row in rows[:2]:
+        q = jnp.asarray([float(row[f"q{i + 1}"]) for i in range(arm.n)])
+        assert float(jnp.min(spatial.joint_heights(arm, q))) >= -1e-9
+
+
+def test_train_refuses_a_tip_with_a_robot_file(tmp_path, capsys):
+    out = tmp_path / "t.npz"
+    assert main(["train", "--robot", str(CART), "--tip", "tool_link", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("coin-jax train: error: --tip/--base: only for a URDF arm; a robot file "
+                       "names its own")
+    assert not out.exists()

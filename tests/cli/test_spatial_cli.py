@@ -281,6 +281,10 @@ BAD_ROW = "px,py,pz\n0.8,0.5,0.3\n0.5,abc,0.1\n"
      "--tip/--base: only for a URDF arm", None),
     (["train", "--arm", "{work}/missing.urdf", "--tip", "tool", *TRAINING], "no such file",
      None),
+    (["train", "--arm", "planar4", "--floor", "0.1", *TRAINING],
+     "--floor: only for spatial arms", None),
+    (["solve", "--table", "{table}", "--floor", "0.1", "--tasks", "{tasks}"],
+     "was trained without a floor; train it again with --floor 0.1", "table"),
     (["track", "--trajectory", "knot"], "--arm or --table is required", None),
     (["track", "--table", "{table}", "--trajectory", "{work}/knott.csv"],
      "--trajectory", None),
@@ -315,3 +319,27 @@ def test_track_refuses_non_finite_lengths(work, table, capsys, option, value):
     err = capsys.readouterr().err
     assert info.value.code == 2 and f"argument {option}: expected a" in err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_train_and_solve_above_a_floor(work, capsys):
+    """`train --floor` makes an atlas whose every sample keeps its joints above the plane;
+    `solve` with that table solves above it (the multistart too) and calls a target below it
+    unreachable."""
+    table, tasks = work / "floor.npz", work / "floor_tasks.csv"
+    code, out, err = run(["train", "--arm", "turntable4", "--floor", "-0.25", "--samples", "64",
+                          "--seeds", "16", "--out", table], capsys)
+    assert code == 0, err
+    assert "an atlas of" in out and "joints above the floor y = -0.25 m" in out
+    tasks.write_text("px,py,pz\n0.275,-0.165,-0.873\n0.6,0.4,0.1\n0.5,-0.4,0.2\n")
+    chain = sp.spatial_presets()["turntable4"]
+    for method in ("coin", "multistart"):
+        result = work / f"floor_{method}.csv"
+        code, _, err = run(["solve", "--table", table, "--method", method, "--tasks", tasks,
+                            "--seeds", "16", "--out", result], capsys)
+        assert code == 0, err
+        rows = list(csv.DictReader(result.open()))
+        assert [r["status"] for r in rows] == ["converged", "converged", "unreachable"], method
+        for row in rows[:2]:
+            lowest = float(jnp.min(sp.joint_heights(chain, jnp.asarray(_q(row)))))
+            assert lowest >= -0.25 - 1e-9, (method, row)

@@ -7,7 +7,8 @@ At every force-sensor sample k (period T) the loop
      while the object leaves the ground, pulling along the scenario's direction;
   2. shifts the target in the robot frame by the base's travel (the object does not move) and
      recomputes the posture by Newton on eq 7 warm-started from the previous posture
-     (continuation), minimising the tilting moment about the edge that was critical;
+     (continuation), minimising the tilting moment about the edge that was critical, every
+     joint origin above the floor (`spatial.newton_solve(floor=)`);
   3. estimates the links' linear and angular accelerations by finite differences of the
      sampled postures and adds their d'Alembert forces and moments (eq 22-23, in 3-D, the
      links' inertia tensors from the URDF) and the base's to the moments over every edge;
@@ -229,13 +230,14 @@ def _step(case: Case, scenario: Scenario, adapt, carry: _Carry, k):
                             case.max_speed, case.servo_time, T)
     target = case.target - _floor(carry.x)  # the object is fixed; the robot moved
     axis = jax.tree_util.tree_map(lambda a: a[carry.critical], axes)
-    sol = newton_solve(case.arm, target, carry.q1, carry.lam, case.options, axis)
+    floor = case.support.floor  # no joint through the floor
+    sol = newton_solve(case.arm, target, carry.q1, carry.lam, case.options, axis, floor)
     # the warm multipliers can lead the interior point astray where limits become active
     # (singular on TIAGo's arm at sample 100 of the default run); cold ones from the same
     # posture then usually converge
     sol = jax.lax.cond(sol.status == Status.CONVERGED, lambda: sol,
                        lambda: newton_solve(case.arm, target, carry.q1, jnp.zeros_like(carry.lam),
-                                            case.options, axis))
+                                            case.options, axis, floor))
     ok = sol.status == Status.CONVERGED
     q = jnp.where(ok, sol.q, carry.q1)
     lam = jnp.where(ok, sol.lam, carry.lam)
@@ -277,7 +279,7 @@ def simulate(case: Case, scenario: Scenario, q0, adapt=True) -> Trajectory:
     critical = jnp.argmin(margins(case, q0, jnp.zeros(3, q0.dtype)))
     axis = jax.tree_util.tree_map(lambda a: a[critical], axes)
     lam0 = newton_solve(case.arm, case.target, q0, jnp.zeros(3, q0.dtype), case.options,
-                        axis).lam
+                        axis, case.support.floor).lam
     zero = jnp.zeros(2, q0.dtype)
     carry = _Carry(zero, zero, zero, q0, q0, lam0, critical)
     _, traj = jax.lax.scan(lambda c, k: _step(case, scenario, adapt, c, k), carry,
@@ -306,9 +308,11 @@ def sweep(case: Case, scenarios: Scenario, q0, adapt=True) -> Summary:
 
 def initial_posture(case: Case, n_seeds: int = 128, seed: int = 0):
     """The global optimum (multistart) for the first target about the edge that is critical
-    without a load: the posture the robot holds when the load starts. ValueError when no
-    posture reaches the target."""
-    probe = multistart_solve(case.arm, np.asarray(case.target)[None], n_seeds=n_seeds, seed=seed)
+    without a load, every joint above the floor: the posture the robot holds when the load
+    starts. ValueError when no posture reaches the target."""
+    floor = float(case.support.floor)
+    probe = multistart_solve(case.arm, np.asarray(case.target)[None], n_seeds=n_seeds, seed=seed,
+                             floor=floor)
     if int(probe.status[0]) != Status.CONVERGED:
         raise ValueError(f"target: no posture reaches {np.asarray(case.target).round(4).tolist()} "
                          f"({Status(int(probe.status[0])).label})")
@@ -316,7 +320,7 @@ def initial_posture(case: Case, n_seeds: int = 128, seed: int = 0):
     axes = edge_axes(case.support)
     axis = jax.tree_util.tree_map(lambda a: a[critical], axes)
     sol = multistart_solve(case.arm, np.asarray(case.target)[None], n_seeds=n_seeds, seed=seed,
-                           axis=axis)
+                           axis=axis, floor=floor)
     return jnp.asarray(sol.q[0] if int(sol.status[0]) == Status.CONVERGED else probe.q[0])
 
 

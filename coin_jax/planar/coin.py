@@ -59,6 +59,7 @@ SHARE_MARGIN = 1.25      # that share over the table's share of targets in mixed
 FIRST_PASS = 2           # Newton iterations per lane and sweep (`core.batching.solve_batch`)
 SWEEP_SHARE = 1 / 4      # ... the share of the lanes gathered per sweep
 BLOCK = 1024             # ... and lanes per cache-sized block
+TABLE_PROGRAM_TASKS = 1  # batches this small run a program compiled for the table (`table_solver`)
 CHUNK = 16 * BLOCK       # tasks solved at a time (`core.batching.map_chunks`): at 100,000 in
                          # one piece the lookup's and the sweeps' arrays outgrow the cache
 
@@ -300,9 +301,8 @@ def secondary_capacity(tasks: int, share: float = DEFAULT_SHARE) -> int | None:
     return max(per_block, math.ceil(tasks * share / per_block) * per_block)
 
 
-@jax.jit(static_argnames=("n_candidates", "options", "share"))
-def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
-    """The default method's solve (jitted; `share`: see `secondary_capacity`)."""
+def _coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
+    """The default method's solve (`share`: see `secondary_capacity`)."""
     if "lookup" in rays:
         kernel = direction_kernel(arm, options)
         return map_chunks(lambda chunk: best_over_candidates(
@@ -312,6 +312,26 @@ def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,
                            rays["extra_targets"], rays["extra_q"])
     return solve_candidates(arm, targets, q0, lam0, options)
+
+
+coin_batch = jax.jit(_coin_batch, static_argnames=("n_candidates", "options", "share"))
+coin_batch.__doc__ = "The default method's solve, jitted (one program for every table of a shape)."
+
+
+def table_solver(table: TrainingTable, n_candidates: int, options: SolverOptions, share: float):
+    """`coin_batch` for this table's arm and arrays, compiled with them as constants (cached
+    on the table): what `coin_solve` runs for one target. A single target costs XLA:CPU's
+    fixed cost per operation, and with the arm and the table as arguments its first
+    operations (those on the arm alone) run side by side on other threads: measured on a
+    2-core VM, one target 106 -> 39 us per call with synchronous dispatch, 165 -> 77 us
+    with JAX's default; larger batches gain little (10,000 targets 1.84 -> 1.70 us per task)
+    and share one program over every table."""
+    solvers = table.__dict__.setdefault("_coin_solvers", {})  # frozen: as cached_property does
+    key = (n_candidates, options, share)
+    if key not in solvers:
+        arm, rays = table.arm, ray_arrays(table)
+        solvers[key] = jax.jit(lambda t: _coin_batch(arm, rays, t, n_candidates, options, share))
+    return solvers[key]
 
 
 @jax.jit(static_argnames=("options",))
@@ -333,8 +353,10 @@ def coin_solve(table: TrainingTable, targets, *, method: str = "coin",
                              "without_limits(arm), or use method 'coin')")
         return paper_batch(table.arm, table.device["paper_fit"], targets,
                             dataclasses.replace(options, inertia_correction=False))
-    return coin_batch(table.arm, ray_arrays(table), targets,
-                      candidate_count(table, n_candidates), options, secondary_share(table))
+    count, share = candidate_count(table, n_candidates), secondary_share(table)
+    if targets.shape[0] <= TABLE_PROGRAM_TASKS:
+        return table_solver(table, count, options, share)(targets)
+    return coin_batch(table.arm, ray_arrays(table), targets, count, options, share)
 
 
 def ray_arrays(table: TrainingTable) -> dict:

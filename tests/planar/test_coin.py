@@ -1,9 +1,12 @@
 """COIN online solve against the multistart reference (the independent global search)."""
 
+import jax
 import numpy as np
 import pytest
 
-from coin_jax import PlanarArm, Status, coin_solve, multistart_solve, preset, reaches_reference, train
+from coin_jax import (PlanarArm, SolverOptions, Status, coin_solve, multistart_solve, preset,
+                      reaches_reference, train)
+from coin_jax.planar import coin, random_targets
 
 ETA_TOL = 1e-6  # kg m: "never worse than the reference" allows round-off-level differences
 REFERENCE_SEEDS = 1024
@@ -89,6 +92,25 @@ def test_results_do_not_depend_on_the_batch(planar4_table):
     part = coin_solve(planar4_table, targets[5:9])
     np.testing.assert_array_equal(np.asarray(whole.status)[5:9], part.status)
     np.testing.assert_allclose(np.asarray(whole.q)[5:9], part.q, atol=1e-12)
+
+
+def test_one_target_program_agrees_with_the_batch(planar4_table):
+    """One target runs a program compiled for the table (`coin.table_solver`): the same
+    statuses and iterations as the shared batch program, q within 1e-12, on targets over the
+    whole annulus (mixed cells included), unreachable and non-finite ones, and jitted."""
+    table = planar4_table
+    targets = np.concatenate([random_targets(table.arm, 300, seed=11),
+                              [[5.0, 0.0], [np.nan, 0.0], [0.0, 0.0]]])
+    batch = coin_solve(table, targets)
+    for solve in (lambda t: coin_solve(table, t), jax.jit(lambda t: coin_solve(table, t))):
+        one = [solve(targets[i:i + 1]) for i in range(len(targets))]
+        one = jax.tree_util.tree_map(lambda *x: np.concatenate([np.asarray(a) for a in x]), *one)
+        np.testing.assert_array_equal(one.status, np.asarray(batch.status))
+        np.testing.assert_array_equal(one.iterations, np.asarray(batch.iterations))
+        ok = np.asarray(batch.status) == Status.CONVERGED
+        np.testing.assert_allclose(one.q[ok], np.asarray(batch.q)[ok], atol=1e-12, rtol=0)
+    assert coin.table_solver(table, 4, SolverOptions(), coin.secondary_share(table)) is \
+        coin.table_solver(table, 4, SolverOptions(), coin.secondary_share(table))  # cached
 
 
 def test_bad_method_and_shapes(planar4_table):

@@ -31,7 +31,9 @@ Methods:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
 from typing import NamedTuple
 
 import jax
@@ -171,13 +173,24 @@ def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
     c, s = first[:, :n], first[:, n:2 * n]
     norm = jax.lax.rsqrt(c * c + s * s)  # the blend of unit vectors is shorter than 1
     first = jnp.concatenate([c * norm, s * norm, first[:, 2 * n:]], -1)
-    labels = jnp.concatenate([jnp.zeros_like(row[:, :1]), row[:, CORNERS * size + 1:]], -1)
-    label = jnp.take_along_axis(labels, at.order, 1)  # (T, 4) in starting order
-    others = jnp.stack([jnp.all(label[:, p:p + 1] != label[:, :p], -1)
+    labels = [jnp.zeros_like(row[:, 0])] + [row[:, CORNERS * size + c] for c in range(1, CORNERS)]
+    label = [_pick_corner(labels, at.order[:, p]) for p in range(CORNERS)]  # in starting order
+    others = jnp.stack([functools.reduce(operator.and_, [label[p] != label[r] for r in range(p)])
                         for p in range(1, CORNERS)], -1) & ~one[:, None]
     if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
         others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
     return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others, row)
+
+
+def _pick_corner(values, corner):
+    """values[corner[t]][t] for a list of per-corner arrays (T, ...) and corner (T,) in
+    0..CORNERS-1, as selects: XLA:CPU fuses them with their neighbours, where the gather of
+    `jnp.take_along_axis` is a kernel of its own (the lookup of 14,286 targets 0.345 -> 0.244
+    us of CPU per target)."""
+    out = values[0]
+    for c in range(1, CORNERS):
+        out = jnp.where((corner == c).reshape(corner.shape + (1,) * (out.ndim - 1)), values[c], out)
+    return out
 
 
 def _extra_start(arm: PlanarArm, lookup: dict, targets, extra_targets, extra_q):
@@ -216,9 +229,9 @@ def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
 
     def build(task, slot):
         size = 2 * n + 2  # slot s in 1..3: the corner at position s of the target's order
-        corner = at.order[task, jnp.minimum(slot, CORNERS - 1)]
-        pick = corner[:, None] * size + jnp.arange(size)
-        corner = jnp.take_along_axis(rows[task], pick, 1)
+        row = rows[task]
+        corner = _pick_corner([row[:, c * size:(c + 1) * size] for c in range(CORNERS)],
+                              at.order[task, jnp.minimum(slot, CORNERS - 1)])
         cs, lam = _turned(n, corner, at.cos_turn[task], at.sin_turn[task], at.sign[task])
         if extra:
             is_extra = (slot == CORNERS)[:, None]

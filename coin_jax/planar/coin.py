@@ -185,8 +185,8 @@ def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
 def _pick_corner(values, corner):
     """values[corner[t]][t] for a list of per-corner arrays (T, ...) and corner (T,) in
     0..CORNERS-1, as selects: XLA:CPU fuses them with their neighbours, where the gather of
-    `jnp.take_along_axis` is a kernel of its own (the lookup of 14,286 targets 0.345 -> 0.244
-    us of CPU per target)."""
+    `jnp.take_along_axis` is a kernel of its own (the lookup of 14,286 targets 0.32-0.40 ->
+    0.26-0.31 us of CPU per target)."""
     out = values[0]
     for c in range(1, CORNERS):
         out = jnp.where((corner == c).reshape(corner.shape + (1,) * (out.ndim - 1)), values[c], out)
@@ -336,8 +336,8 @@ def table_solver(table: TrainingTable, n_candidates: int, options: SolverOptions
     on the table): what `coin_solve` runs for one target. A single target costs XLA:CPU's
     fixed cost per operation, and with the arm and the table as arguments its first
     operations (those on the arm alone) run side by side on other threads: measured on a
-    2-core VM, one target 106 -> 39 us per call with synchronous dispatch, 165 -> 77 us
-    with JAX's default; larger batches gain little (10,000 targets 1.84 -> 1.70 us per task)
+    2-core VM (one process), one target 106 -> 39 us per call with synchronous dispatch,
+    165 -> 77 us with JAX's default; larger batches gain little (10,000 targets 1.84 -> 1.70 us per task)
     and share one program over every table."""
     solvers = table.__dict__.setdefault("_coin_solvers", {})  # frozen: as cached_property does
     key = (n_candidates, options, share)

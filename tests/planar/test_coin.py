@@ -4,8 +4,8 @@ import jax
 import numpy as np
 import pytest
 
-from coin_jax import (PlanarArm, SolverOptions, Status, coin_solve, multistart_solve, preset,
-                      reaches_reference, train)
+from coin_jax import (PlanarArm, SolverOptions, Status, candidate_starts, coin_solve,
+                      multistart_solve, preset, reaches_reference, train)
 from coin_jax.planar import coin, random_targets
 
 ETA_TOL = 1e-6  # kg m: "never worse than the reference" allows round-off-level differences
@@ -99,8 +99,10 @@ def test_one_target_program_agrees_with_the_batch(planar4_table):
     statuses and iterations as the shared batch program, q within 1e-12, on targets over the
     whole annulus (mixed cells included), unreachable and non-finite ones, and jitted."""
     table = planar4_table
-    targets = np.concatenate([random_targets(table.arm, 300, seed=11),
-                              [[5.0, 0.0], [np.nan, 0.0], [0.0, 0.0]]])
+    pool = random_targets(table.arm, 20_000, seed=11)
+    mixed = pool[np.asarray(candidate_starts(table, pool, with_used=True)[2]).sum(1) > 1]
+    assert len(mixed) >= 5  # targets with more than one start
+    targets = np.concatenate([pool[:200], mixed[:100], [[5.0, 0.0], [np.nan, 0.0], [0.0, 0.0]]])
     batch = coin_solve(table, targets)
     for solve in (lambda t: coin_solve(table, t), jax.jit(lambda t: coin_solve(table, t))):
         one = [solve(targets[i:i + 1]) for i in range(len(targets))]

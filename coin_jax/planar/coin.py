@@ -31,7 +31,9 @@ Methods:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
 from typing import NamedTuple
 
 import jax
@@ -59,6 +61,7 @@ SHARE_MARGIN = 1.25      # that share over the table's share of targets in mixed
 FIRST_PASS = 2           # Newton iterations per lane and sweep (`core.batching.solve_batch`)
 SWEEP_SHARE = 1 / 4      # ... the share of the lanes gathered per sweep
 BLOCK = 1024             # ... and lanes per cache-sized block
+TABLE_PROGRAM_TASKS = 1  # batches this small run a program compiled for the table (`table_solver`)
 CHUNK = 16 * BLOCK       # tasks solved at a time (`core.batching.map_chunks`): at 100,000 in
                          # one piece the lookup's and the sweeps' arrays outgrow the cache
 
@@ -170,13 +173,24 @@ def _first_starts(n: int, lookup: dict, at: _Cell, n_candidates: int):
     c, s = first[:, :n], first[:, n:2 * n]
     norm = jax.lax.rsqrt(c * c + s * s)  # the blend of unit vectors is shorter than 1
     first = jnp.concatenate([c * norm, s * norm, first[:, 2 * n:]], -1)
-    labels = jnp.concatenate([jnp.zeros_like(row[:, :1]), row[:, CORNERS * size + 1:]], -1)
-    label = jnp.take_along_axis(labels, at.order, 1)  # (T, 4) in starting order
-    others = jnp.stack([jnp.all(label[:, p:p + 1] != label[:, :p], -1)
+    labels = [jnp.zeros_like(row[:, 0])] + [row[:, CORNERS * size + c] for c in range(1, CORNERS)]
+    label = [_pick_corner(labels, at.order[:, p]) for p in range(CORNERS)]  # in starting order
+    others = jnp.stack([functools.reduce(operator.and_, [label[p] != label[r] for r in range(p)])
                         for p in range(1, CORNERS)], -1) & ~one[:, None]
     if n_candidates <= CORNERS - 1:  # keep the first n_candidates - 1 of them
         others = others & (jnp.cumsum(others, -1) <= n_candidates - 1)
     return (*_turned(n, first, at.cos_turn, at.sin_turn, at.sign), others, row)
+
+
+def _pick_corner(values, corner):
+    """values[corner[t]][t] for a list of per-corner arrays (T, ...) and corner (T,) in
+    0..CORNERS-1, as selects: XLA:CPU fuses them with their neighbours, where the gather of
+    `jnp.take_along_axis` is a kernel of its own (the lookup of 14,286 targets 0.32-0.40 ->
+    0.26-0.31 us of CPU per target)."""
+    out = values[0]
+    for c in range(1, CORNERS):
+        out = jnp.where((corner == c).reshape(corner.shape + (1,) * (out.ndim - 1)), values[c], out)
+    return out
 
 
 def _extra_start(arm: PlanarArm, lookup: dict, targets, extra_targets, extra_q):
@@ -215,9 +229,9 @@ def _lookup(arm: PlanarArm, rays: dict, targets, n_candidates: int) -> _Starts:
 
     def build(task, slot):
         size = 2 * n + 2  # slot s in 1..3: the corner at position s of the target's order
-        corner = at.order[task, jnp.minimum(slot, CORNERS - 1)]
-        pick = corner[:, None] * size + jnp.arange(size)
-        corner = jnp.take_along_axis(rows[task], pick, 1)
+        row = rows[task]
+        corner = _pick_corner([row[:, c * size:(c + 1) * size] for c in range(CORNERS)],
+                              at.order[task, jnp.minimum(slot, CORNERS - 1)])
         cs, lam = _turned(n, corner, at.cos_turn[task], at.sin_turn[task], at.sign[task])
         if extra:
             is_extra = (slot == CORNERS)[:, None]
@@ -300,9 +314,8 @@ def secondary_capacity(tasks: int, share: float = DEFAULT_SHARE) -> int | None:
     return max(per_block, math.ceil(tasks * share / per_block) * per_block)
 
 
-@jax.jit(static_argnames=("n_candidates", "options", "share"))
-def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
-    """The default method's solve (jitted; `share`: see `secondary_capacity`)."""
+def _coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
+    """The default method's solve (`share`: see `secondary_capacity`)."""
     if "lookup" in rays:
         kernel = direction_kernel(arm, options)
         return map_chunks(lambda chunk: best_over_candidates(
@@ -312,6 +325,26 @@ def coin_batch(arm, rays, targets, n_candidates, options, share=DEFAULT_SHARE):
     q0, lam0 = warm_starts(arm, rays["fits"], rays["directions"], targets, n_candidates,
                            rays["extra_targets"], rays["extra_q"])
     return solve_candidates(arm, targets, q0, lam0, options)
+
+
+coin_batch = jax.jit(_coin_batch, static_argnames=("n_candidates", "options", "share"))
+coin_batch.__doc__ = "The default method's solve, jitted (one program for every table of a shape)."
+
+
+def table_solver(table: TrainingTable, n_candidates: int, options: SolverOptions, share: float):
+    """`coin_batch` for this table's arm and arrays, compiled with them as constants (cached
+    on the table): what `coin_solve` runs for one target. A single target costs XLA:CPU's
+    fixed cost per operation, and with the arm and the table as arguments its first
+    operations (those on the arm alone) run side by side on other threads: measured on a
+    2-core VM (one process), one target 106 -> 39 us per call with synchronous dispatch,
+    165 -> 77 us with JAX's default; larger batches gain little (10,000 targets 1.84 -> 1.70 us per task)
+    and share one program over every table."""
+    solvers = table.__dict__.setdefault("_coin_solvers", {})  # frozen: as cached_property does
+    key = (n_candidates, options, share)
+    if key not in solvers:
+        arm, rays = table.arm, ray_arrays(table)
+        solvers[key] = jax.jit(lambda t: _coin_batch(arm, rays, t, n_candidates, options, share))
+    return solvers[key]
 
 
 @jax.jit(static_argnames=("options",))
@@ -333,8 +366,10 @@ def coin_solve(table: TrainingTable, targets, *, method: str = "coin",
                              "without_limits(arm), or use method 'coin')")
         return paper_batch(table.arm, table.device["paper_fit"], targets,
                             dataclasses.replace(options, inertia_correction=False))
-    return coin_batch(table.arm, ray_arrays(table), targets,
-                      candidate_count(table, n_candidates), options, secondary_share(table))
+    count, share = candidate_count(table, n_candidates), secondary_share(table)
+    if targets.shape[0] <= TABLE_PROGRAM_TASKS:
+        return table_solver(table, count, options, share)(targets)
+    return coin_batch(table.arm, ray_arrays(table), targets, count, options, share)
 
 
 def ray_arrays(table: TrainingTable) -> dict:

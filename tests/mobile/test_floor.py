@@ -39,8 +39,9 @@ def test_a_start_below_the_floor_does_not_enter_the_barrier():
     assert float(jnp.min(heights(chain, sol.q[0]))) >= 0.5 - HEIGHT_TOL
     assert int(sol.status[1]) == Status.MAX_ITER and int(sol.iterations[1]) == 0
     # the tip is the chain's last point: a target below the plane is unreachable
-    below = jax.jit(solve)(q0[:1], jnp.asarray(0.6))
-    assert int(below.status[0]) == Status.UNREACHABLE and int(below.iterations[0]) == 0
+    below = jax.jit(solve)(q0, jnp.asarray(0.6))  # the same program: the floor is traced
+    assert np.all(np.asarray(below.status) == Status.UNREACHABLE)
+    assert np.all(np.asarray(below.iterations) == 0)
 
 
 def test_a_floor_makes_the_table_an_atlas_and_is_checked():

@@ -257,9 +257,11 @@ def random_scenarios(base: Scenario, n: int, seed: int = 0, load=(20.0, 50.0),
                          max_accel=np.full(n, float(base.max_accel)), seed=np.arange(n))
 
 
-def grid_scenarios(base: Scenario, loads, base_masses) -> Scenario:
-    """The grid load x base mass (flattened, loads varying slowest), other fields from base."""
+def grid_scenarios(base, loads, base_masses):
+    """The grid load x base mass (flattened, loads varying slowest), the other fields from
+    base: a planar `Scenario` or a `mobile.Scenario` (any scenario dataclass pytree with
+    load_mass and base_mass)."""
     load, mass = (a.ravel() for a in np.meshgrid(loads, base_masses, indexing="ij"))
-    fields = {f.name: np.full(load.size, np.asarray(getattr(base, f.name)))
-              for f in dataclasses.fields(Scenario)}
-    return make_scenario(**{**fields, "load_mass": load, "base_mass": mass})
+    wide = jax.tree_util.tree_map(lambda a: jnp.full(load.size, a, jnp.result_type(a)), base)
+    return dataclasses.replace(wide, load_mass=jnp.asarray(load, wide.load_mass.dtype),
+                               base_mass=jnp.asarray(mass, wide.base_mass.dtype))

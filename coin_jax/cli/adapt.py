@@ -38,8 +38,9 @@ def add_parser(subparsers) -> None:
                                             "baseline without adaptation, what-if sweep")
     a.add_argument("--scenario", "--config", dest="scenario", default=PRESET,
                    help=f"{PRESET!r} (default) or FILE.json overriding its fields")
-    a.add_argument("--scenarios", type=positive_int, default=DEFAULT_SCENARIOS,
-                   help=f"random what-if scenarios (default {DEFAULT_SCENARIOS})")
+    a.add_argument("--scenarios", type=positive_int,
+                   help=f"random what-if scenarios (default {DEFAULT_SCENARIOS}; with --robot "
+                        f"{adapt_robot.SCENARIOS})")
     a.add_argument("--seed", type=int, default=0, help="seed of the what-if draw (default 0)")
     a.add_argument("--no-adapt", action="store_true",
                    help="timeseries.csv and the snapshots show the run without adaptation")
@@ -59,7 +60,8 @@ def run(args) -> None:
         return
     if robot_only:
         raise ValueError(f"--{sorted(robot_only)[0].replace('_', '-')}: needs --robot")
-    run_adapt(args.scenario, args.out, args.scenarios, args.seed, show_baseline=args.no_adapt)
+    run_adapt(args.scenario, args.out, args.scenarios or DEFAULT_SCENARIOS, args.seed,
+              show_baseline=args.no_adapt)
 
 
 def load_case(spec: str):

@@ -8,9 +8,13 @@ the posture that minimises the tilting moment about the edge critical without a 
 the robot: the load is 1.25 times the static tipping load at that posture (the smallest
 load that tips the fixed base over an edge), delta_eta a quarter of the smallest no-load
 margin.
-Runs with and without adaptation; writes DIR/summary.json, DIR/timeseries.csv,
-DIR/mobile_top_view.png (support polygon, centre-of-mass and zero-moment-point tracks) and
-DIR/mobile_timeseries.png; progress on stderr. Bad input: one line, exit 2, nothing written.
+Runs with and without adaptation, then a what-if sweep in one vmapped call per mode
+(`mobile.sweep`): `--scenarios` random scenarios (load 0.5-1.5 times, base mass 0.8-1.2
+times, the pull up to 0.6 rad from the vertical in any direction; `mobile.random_scenarios`)
+and the grid of loads x base masses of the planar sweep figure. Writes DIR/summary.json,
+DIR/timeseries.csv, DIR/mobile_top_view.png (support polygon, centre-of-mass and zero-moment-
+point tracks), DIR/mobile_timeseries.png and DIR/mobile_sweep.png; progress on stderr. Bad
+input: one line, exit 2, nothing written.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ LOAD_FACTOR = 1.25                       # default load / static tipping load
 DELTA_ETA_SHARE = 0.25                   # default delta_eta / smallest no-load margin
 TASK_DEFAULTS = {"ramp": 3.0, "duration": 4.0, "period": 0.02, "max_accel": 1.0,
                  "max_speed": 0.5, "pull_tilt": 0.0, "pull_azimuth": 0.0, "noise": 0.0}
+SCENARIOS = 64  # random what-if scenarios by default (the sweep compiles once, then ~30 ms each)
 
 
 def add_arguments(parser) -> None:
@@ -135,6 +140,7 @@ def run_robot(args) -> dict:
         t0 = time.perf_counter()
         runs[adapt] = jax.device_get(mobile.simulate(case, scenario, q0, adapt))
         _progress(f"  done in {time.perf_counter() - t0:.1f} s")
+    sweep = _sweep(case, scenario, q0, args.scenarios or SCENARIOS, args.seed)
     elapsed = time.perf_counter() - start
 
     def scalars(run):
@@ -157,7 +163,7 @@ def run_robot(args) -> dict:
                  "pull_azimuth_deg": task["pull_azimuth"], "force_noise": task["noise"],
                  "initial_posture": np.asarray(q0).tolist(),
                  "initial_margins": free.tolist()},
-        "seconds": elapsed}
+        "sweep": sweep["summary"], "seconds": elapsed}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     _write_timeseries(out / "timeseries.csv", runs[True], runs[False])
@@ -165,8 +171,42 @@ def run_robot(args) -> dict:
                                    out / "mobile_top_view.png", title=robot.name)
     plotting.plot_mobile_timeseries(runs[True], runs[False], float(delta_eta),
                                     out / "mobile_timeseries.png")
+    plotting.plot_adaptive_sweep(*sweep["grid"], out / "mobile_sweep.png")
     _print_table(summary)
     return summary
+
+
+def _sweep(case, scenario, q0, n: int, seed: int) -> dict:
+    """n random what-if scenarios and the load x base mass grid (`adapt.GRID`) around
+    `scenario`, with and without adaptation, in one vmapped batch per mode: the summary's
+    entry and the sweep figure's arrays."""
+    import jax
+    import numpy as np
+
+    from .. import mobile
+    from ..adaptive import grid_scenarios
+    from .adapt import GRID
+    loads = np.linspace(0.5, 1.5, GRID[0]) * float(scenario.load_mass)
+    masses = np.linspace(0.75, 1.25, GRID[1]) * float(scenario.base_mass)
+    batch = jax.tree_util.tree_map(lambda a, b: jax.numpy.concatenate([a, b]),
+                                   mobile.random_scenarios(scenario, n, seed),
+                                   grid_scenarios(scenario, loads, masses))
+    _progress(f"what-if sweep: {n} random scenarios and the {GRID[0]} x {GRID[1]} grid of load "
+              "x base mass, with and without adaptation (compiling first)")
+    t0 = time.perf_counter()
+    tipped, travel = {}, None
+    for adapt in (True, False):
+        s = jax.device_get(mobile.sweep(case, batch, q0, adapt))
+        tipped[adapt] = np.asarray(s.tipped)
+        travel = np.asarray(s.travel) if adapt else travel
+    _progress(f"  done in {time.perf_counter() - t0:.1f} s")
+    shape = (len(loads), len(masses))
+    return {"summary": {"scenarios": n, "seed": seed,
+                        "upright_rate_adapted": 1.0 - float(np.mean(tipped[True][:n])),
+                        "upright_rate_baseline": 1.0 - float(np.mean(tipped[False][:n])),
+                        "grid_loads": loads.tolist(), "grid_base_masses": masses.tolist()},
+            "grid": (loads, masses, travel[n:].reshape(shape), tipped[True][n:].reshape(shape),
+                     tipped[False][n:].reshape(shape))}
 
 
 def _write_timeseries(path: Path, run, baseline) -> None:

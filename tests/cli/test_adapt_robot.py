@@ -6,13 +6,16 @@ import csv
 import json
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
 
 from coin_jax.cli import main
 
 CART = Path(__file__).parents[1] / "mobile" / "data" / "cart.json"
 TIAGO_PRO = Path(__file__).parents[2] / "examples" / "robots" / "tiago_pro.json"
-FILES = ("summary.json", "timeseries.csv", "mobile_top_view.png", "mobile_timeseries.png")
+FILES = ("summary.json", "timeseries.csv", "mobile_top_view.png", "mobile_timeseries.png",
+         "mobile_sweep.png")
 
 
 def _run(tmp_path, robot, *options):
@@ -21,9 +24,9 @@ def _run(tmp_path, robot, *options):
     return code, out
 
 
-@pytest.mark.slow  # about 40 s on 2 cores: one compilation of the loop and a multistart
+@pytest.mark.slow  # about 90 s on 2 cores: compilations of the loop, the sweep, a multistart
 def test_the_cart_tips_without_adaptation_and_stands_with_it(tmp_path, capsys):
-    code, out = _run(tmp_path, CART, "--duration", "3")
+    code, out = _run(tmp_path, CART, "--duration", "3", "--scenarios", "4")
     assert code == 0
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
     s = json.loads((out / "summary.json").read_text())
@@ -36,6 +39,26 @@ def test_the_cart_tips_without_adaptation_and_stands_with_it(tmp_path, capsys):
     assert len(rows) == 150 and {"margin_3", "zmp_x_baseline", "q4"} <= set(rows[0])
     err = capsys.readouterr().err
     assert "closed loop with adaptation" in err and "initial posture" in err
+    assert "what-if sweep: 4 random scenarios and the 8 x 8 grid" in err
+    # the vmapped sweep's upright rates are those of the same scenarios run one at a time
+    import jax.numpy as jnp
+
+    from coin_jax import mobile
+    task = s["task"]
+    case = mobile.load_robot(CART).case(np.asarray(task["target"]), period=task["period"],
+                                        steps=150, max_speed=task["max_speed"])
+    scenario = mobile.make_scenario(
+        load_mass=task["load_mass"], ramp_time=task["ramp_time"],
+        base_mass=s["robot"]["base_mass"], delta_eta=task["delta_eta"],
+        force_noise=task["force_noise"], max_accel=task["max_accel"], pull_tilt=0.0,
+        pull_azimuth=0.0, seed=0)
+    draws = mobile.random_scenarios(scenario, 4, 0)
+    q0 = jnp.asarray(task["initial_posture"])
+    for adapt, key in ((True, "upright_rate_adapted"), (False, "upright_rate_baseline")):
+        one_by_one = [bool(mobile.summarize(mobile.simulate(
+            case, jax.tree_util.tree_map(lambda a: a[i], draws), q0, adapt)).tipped)
+            for i in range(4)]
+        assert s["sweep"][key] == pytest.approx(1 - np.mean(one_by_one)), key
 
 
 @pytest.mark.parametrize("options, words", [

@@ -32,10 +32,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..adaptive.stability import GRAVITY, second_difference
+from ..core.angles import wrap_angle
+from ..core.interior import free_joints, halve_until
 from ..core.solution import SolverOptions, Status
 from ..spatial.chain import SpatialChain
 from ..spatial.newton import multistart_solve, newton_solve
-from ..spatial.problem import com_positions, forward_kinematics, joint_frames, tilting_moment
+from ..spatial.problem import (com_positions, forward_kinematics, joint_frames, joint_heights,
+                               tilting_moment)
 from .support import (UP, SupportPolygon, edge_axes, edge_moments, margin_shift,
                       repositioning)
 
@@ -44,6 +47,7 @@ from .support import (UP, SupportPolygon, edge_axes, edge_moments, margin_shift,
 # larger cap (80) lets an update wander to another branch of optima, a jump of the posture
 # whose finite-difference inertial loads are spurious: a failed update holds the posture
 LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=30, max_step=0.5)
+MAX_JOINT_STEP = float("inf")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,11 +93,12 @@ class Case:
     max_speed: float = 0.5   # base speed bound, m/s
     servo_time: float = 0.1  # time constant of the base servo near its goal, s
     options: SolverOptions = LOOP_OPTIONS  # Newton's for each posture update
+    max_joint_step: float = MAX_JOINT_STEP  # largest change of a joint per sample, rad
 
 
 jax.tree_util.register_dataclass(
     Case, data_fields=["arm", "support", "target"],
-    meta_fields=["period", "steps", "max_speed", "servo_time", "options"])
+    meta_fields=["period", "steps", "max_speed", "servo_time", "options", "max_joint_step"])
 
 
 class Trajectory(NamedTuple):
@@ -110,6 +115,7 @@ class Trajectory(NamedTuple):
     zmp: jax.Array         # (..., 2) zero-moment point on the floor (x, z), robot frame
     q: jax.Array           # (..., n) joint angles, rad
     status: jax.Array      # Newton `Status` of the posture update
+    limited: jax.Array     # the update moved a joint by more than max_joint_step: cut short
 
 
 class Summary(NamedTuple):
@@ -222,6 +228,21 @@ def zero_moment_point(chain: SpatialChain, q, force, inertial, floor):
                       (floor * total[2] - m0[0]) / total[1]])
 
 
+def bounded_update(chain: SpatialChain, q_prev, q_new, bound, floor):
+    """The posture update from q_prev to q_new (n,) with no joint moving by more than
+    `bound` rad (unlimited joints the short way round): beyond it the step is scaled down to
+    the bound, then halved until every joint origin is above `floor` (the straight line in
+    joint space is not above it everywhere). Returns the posture and whether it was cut."""
+    free = free_joints(chain.joint_limits)
+    d = jnp.where(free, wrap_angle(q_new - q_prev), q_new - q_prev)
+    largest = jnp.max(jnp.abs(d))
+    s = jnp.minimum(1.0, bound / jnp.maximum(largest, jnp.finfo(d.dtype).tiny))
+    cut = s < 1
+    s = halve_until(s, lambda a: jnp.all(joint_heights(chain, q_prev + a * d) > floor))
+    q = q_prev + s * d
+    return jnp.where(cut, jnp.where(free, wrap_angle(q), q), q_new), cut
+
+
 def _step(case: Case, scenario: Scenario, adapt, carry: _Carry, k):
     T = case.period
     t = k * T
@@ -239,7 +260,8 @@ def _step(case: Case, scenario: Scenario, adapt, carry: _Carry, k):
                        lambda: newton_solve(case.arm, target, carry.q1, jnp.zeros_like(carry.lam),
                                             case.options, axis, floor))
     ok = sol.status == Status.CONVERGED
-    q = jnp.where(ok, sol.q, carry.q1)
+    q, cut = bounded_update(case.arm, carry.q1, jnp.where(ok, sol.q, carry.q1),
+                            case.max_joint_step, case.support.floor)
     lam = jnp.where(ok, sol.lam, carry.lam)
     load = scenario.load_mass * jnp.clip(t / scenario.ramp_time, 0.0, 1.0)
     noise = scenario.force_noise * jax.random.normal(
@@ -261,7 +283,7 @@ def _step(case: Case, scenario: Scenario, adapt, carry: _Carry, k):
     record = Trajectory(t, load, true, jnp.argmin(true), violated, carry.x, a_b,
                         centre_of_mass(case.arm, q),
                         zero_moment_point(case.arm, q, load_force(load, scenario), inertial,
-                                          case.support.floor), q, sol.status)
+                                          case.support.floor), q, sol.status, cut)
     return new, record
 
 

@@ -73,3 +73,42 @@ def test_adaptation_keeps_the_robot_upright_where_the_fixed_base_tips(case):
     tips = jax.vmap(spatial.forward_kinematics, (None, 0))(case.arm, run.q)
     shifted = case.target - jnp.stack([run.base[:, 0], 0 * run.base[:, 0], run.base[:, 1]], 1)
     np.testing.assert_allclose(tips[1:], shifted[1:], atol=1e-6)
+
+
+@pytest.mark.slow
+def test_an_active_floor_moves_the_posture_within_the_joint_step_bound(case):
+    """With the floor at 0.33 m the shoulder's next joint origin comes down onto it at about
+    0.9 s; from there the constrained optimum moves 0.15 rad per sample (the wrist leaves its
+    straight posture as sqrt(t - t0)), whose finite-difference loads tip the robot, and the
+    branch it follows later ends (Newton fails). Bounding the change per sample to 0.05 rad
+    (the update cut short, the tip catching up over the next samples) keeps it upright."""
+    bound = 0.05
+    floored = dataclasses.replace(case, support=mobile.support_polygon(
+        np.asarray(case.support.vertices), floor=0.33))
+    q0 = mobile.initial_posture(floored)
+    heights = jax.vmap(spatial.joint_heights, (None, 0))
+
+    def step_sizes(q):
+        d = jnp.diff(jnp.concatenate([q0[None], q]), axis=0)
+        return np.asarray(jnp.max(jnp.abs(jnp.angle(jnp.exp(1j * d))), 1))
+
+    free = mobile.simulate(floored, scenario(), q0, adapt=True)
+    assert float(np.max(step_sizes(free.q))) > 3 * bound  # the unbounded update jumps
+    run = mobile.simulate(dataclasses.replace(floored, max_joint_step=bound), scenario(), q0,
+                          adapt=True)
+    h = np.asarray(heights(floored.arm, run.q)) - 0.33
+    assert np.min(h) > -TOL
+    assert np.sum(np.min(h, 1) < 1e-6) > 50  # the floor is active over many samples
+    steps = step_sizes(run.q)
+    assert np.max(steps) <= bound + TOL
+    cut = np.asarray(run.limited)
+    np.testing.assert_allclose(steps[cut], bound, atol=TOL)  # cut exactly to the bound
+    summary = mobile.summarize(run)
+    assert int(summary.solver_failures) == 0
+    assert not bool(summary.tipped) and float(summary.min_margin) > 0
+    # where the update was not cut the tip is on the (moving) object, where it was it lags
+    tips = np.asarray(jax.vmap(spatial.forward_kinematics, (None, 0))(floored.arm, run.q))
+    shifted = np.asarray(floored.target) - np.stack(
+        [run.base[:, 0], 0 * run.base[:, 0], run.base[:, 1]], 1)
+    err = np.linalg.norm(tips - shifted, axis=1)
+    assert cut.any() and np.max(err[~cut]) < 1e-6 and np.max(err[cut]) > 1e-3

@@ -8,7 +8,10 @@ At every force-sensor sample k (period T) the loop
   2. shifts the target in the robot frame by the base's travel (the object does not move) and
      recomputes the posture by Newton on eq 7 warm-started from the previous posture
      (continuation), minimising the tilting moment about the edge that was critical, every
-     joint origin above the floor (`spatial.newton_solve(floor=)`);
+     joint origin above the floor (`spatial.newton_solve(floor=)`); an update that moves a
+     joint by more than `Case.max_joint_step` (inf by default) is cut to it
+     (`bounded_update`): where a joint lands on the floor the constrained optimum itself can
+     move 0.15 rad in one sample (docs/mobile.md);
   3. estimates the links' linear and angular accelerations by finite differences of the
      sampled postures and adds their d'Alembert forces and moments (eq 22-23, in 3-D, the
      links' inertia tensors from the URDF) and the base's to the moments over every edge;

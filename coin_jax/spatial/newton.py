@@ -10,7 +10,8 @@ which is the dense [[W + s I, J^T], [J, 0]] [dq; dlam] = [-g; h] of eq 7, step f
 same iterates, iteration counts and statuses as the dense LU solve; tests). A Cholesky of
 the reduced Hessian Z^T W Z is the inertia test; only where it fails is its smallest
 eigenvalue computed (`_min_eig`), for today's shift s = INERTIA_SHIFT moment_scale
-- 2 lam_min. The loop carries grad L, its Hessian, h and J, evaluated once per iteration.
+- 2 lam_min. The loop carries grad L, its Hessian, h, J, the slacks and the floor rows,
+evaluated once per iteration.
 No SVD, eigendecomposition or LU on the path; J lost rank where R's diagonal collapses.
 
 Joint limits: eq 3 with lo_i <= q_i <= hi_i wherever `chain.joint_limits` is finite.
@@ -125,6 +126,8 @@ class _State(NamedTuple):
     hess: jax.Array      # (n, n) its Hessian
     h: jax.Array         # (3,) P_d - FK(q)
     jac: jax.Array       # (3, n) dFK/dq
+    slack: jax.Array     # (2n,) or (3n,) c at q (`_slack`, the task's mask)
+    rows: jax.Array | None  # (n, n) the floor rows A_f at q (`_floor_rows`); None without
     res: jax.Array       # () scaled KKT error of the limited problem (`_errors` at mu = 0)
     it: jax.Array        # () iterations taken
     singular: jax.Array  # () the last step met a singular KKT matrix
@@ -426,8 +429,7 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
     mask = _task_mask(mask, st.flat)
     scale_m, _ = moment_scale(chain)
     dtype = st.q.dtype
-    slack = _slack(chain, st.q, bounds, mask)
-    rows = _floor_rows(chain, st.q, floor)
+    slack, rows = st.slack, st.rows  # at st.q, from the step that produced it
     # barrier update (Fiacco-McCormick, core.interior.next_barrier): the subproblem at mu is solved to 10 mu
     mu_rel = next_barrier(st.mu_rel, _errors(chain, st.grad, st.h, st.z, slack, mask,
                                              st.mu_rel * scale_m, rows), options.tol)
@@ -480,11 +482,11 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
             _slack(chain, st.q + a * dq, bounds, mask) > 0))
     alpha_z = fraction_to_boundary(jnp.where(mask, st.z, 1.0), dz, tau)
     q, lam = st.q + alpha * dq, st.lam + alpha * dlam
-    slack = _slack(chain, q, bounds, mask)
+    slack, rows = _slack(chain, q, bounds, mask), _floor_rows(chain, q, floor)
     z = clip_multipliers(st.z + alpha_z * dz, mu, slack, mask)
     grad, hess, h, jac = lagrangian_derivatives(chain, q, lam, target, axis)
-    new = _State(q, lam, z, mu_rel, grad, hess, h, jac,
-                 _errors(chain, grad, h, z, slack, mask, 0.0, _floor_rows(chain, q, floor)),
+    new = _State(q, lam, z, mu_rel, grad, hess, h, jac, slack, rows,
+                 _errors(chain, grad, h, z, slack, mask, 0.0, rows),
                  st.it + 1, singular, st.active, st.flat)
     # The fraction-to-boundary rule keeps c > 0 in exact arithmetic only: where the limits
     # block the target, the iterate presses into them geometrically (c / 100 a step at
@@ -509,11 +511,12 @@ def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
     slack = _slack(chain, q, bounds, mask)
     mu_rel = jnp.asarray(MU0, q.dtype)
     z = jnp.where(mask, mu_rel * moment_scale(chain)[0] / slack, 0.0)  # on the central path
-    res = _errors(chain, grad, h, z, slack, mask, 0.0, _floor_rows(chain, q, floor))
+    rows = _floor_rows(chain, q, floor)
+    res = _errors(chain, grad, h, z, slack, mask, 0.0, rows)
     active = finite & _reachable(chain, target, floor)
     if floor is not None:  # a start on or below the floor cannot enter the barrier
         active = active & jnp.all(slack > 0)
-    return _State(q, lam, z, mu_rel, grad, hess, h, jac, res, jnp.asarray(0),
+    return _State(q, lam, z, mu_rel, grad, hess, h, jac, slack, rows, res, jnp.asarray(0),
                   jnp.asarray(False), active, flat)
 
 
@@ -558,7 +561,7 @@ def _finish(chain, target, q0, lam0, st: _State, options, axis, bounds) -> Solut
     scale, _ = moment_scale(chain)
     n, (_, mask, floor) = chain.n, bounds
     mask = _task_mask(mask, st.flat)
-    limit_active = mask & (st.z / scale > _slack(chain, st.q, bounds, mask))  # planar/limits.py
+    limit_active = mask & (st.z / scale > st.slack)  # planar/limits.py
     flat = st.flat & _flat(chain, st.grad, st.hess, st.jac)
     fixed = limit_active[:n] | limit_active[n:2 * n] | flat
     if floor is None:
@@ -566,7 +569,7 @@ def _finish(chain, target, q0, lam0, st: _State, options, axis, bounds) -> Solut
     else:  # on the null space of J, of the fixed joints' rows and of the floor's active rows
         hess = st.hess - _floor_curvature(chain, st.q, st.z[2 * n:])
         rows = jnp.concatenate([st.jac, jnp.diag(fixed.astype(hess.dtype)), jnp.where(
-            limit_active[2 * n:, None], _floor_rows(chain, st.q, floor), 0.0)])
+            limit_active[2 * n:, None], st.rows, 0.0)])
         strict = tangent_min_eig(rows, hess) > STRICT_MIN * scale
     status = classify(finite, _reachable(chain, target, floor),
                       jnp.isfinite(st.res) & jnp.all(jnp.isfinite(st.q)), st.singular,

@@ -36,7 +36,8 @@ The floor (`floor=`, a height y in the base frame; None: none). Every joint orig
 above the plane: c_f = y_j(q) - floor >= 0 are rows of the same slack vector after the
 bounds, G = [I; -I; A_f] with A_f = dy/dq, so the same barrier, multipliers, fraction-to-
 boundary rule and barrier update serve them; their curvature -sum z_j d^2 y_j joins the
-Hessian, and since y is nonlinear in q the step is also halved until every row stays positive
+Hessian (rows and curvature in closed form, `problem.height_derivatives`), and since y is
+nonlinear in q the step is also halved until every row stays positive
 (`core.interior.halve_until`). A start with a joint on or below the plane cannot enter the
 barrier: the task ends at 0 iterations as max_iter. A target below the plane is unreachable
 (status); with the tip on the target above it, every straight segment between consecutive
@@ -90,8 +91,9 @@ from ..core.interior import (ACTIVE_TOL, active_in_limits, boundary_tau, clip_mu
 from ..core.selection import best_candidate, best_of
 from ..core.solution import (MULTISTART_OPTIONS, Solution, SolverOptions, all_finite, classify)
 from .chain import SpatialChain
-from .problem import (TippingAxis, joint_heights, lagrangian_derivatives, lateral_axis,
-                      moment_scale, multiplier_estimate, target_reachable, tilting_moment)
+from .problem import (TippingAxis, height_derivatives, joint_heights, lagrangian_derivatives,
+                      lateral_axis, moment_scale, multiplier_estimate, target_reachable,
+                      tilting_moment)
 
 INERTIA_SHIFT = 1e-2  # smallest Hessian shift of the inertia correction, times moment_scale
 STRICT_MIN = 1e-9     # smallest reduced-Hessian eigenvalue of a strict minimum, x moment_scale
@@ -182,14 +184,14 @@ def _reachable(chain, target, floor):
 
 
 def _floor_rows(chain, q, floor):
-    """A_f = dy/dq (n, n), or None without a floor."""
-    return None if floor is None else jax.jacfwd(lambda q: joint_heights(chain, q))(q)
+    """A_f = dy/dq (n, n), or None without a floor (`problem.height_derivatives`)."""
+    return None if floor is None else height_derivatives(chain, q, jnp.zeros_like(q))[1]
 
 
 def _floor_curvature(chain, q, z_f):
     """sum_j z_j d^2 y_j / dq^2 (n, n): the floor rows' term of the barrier Lagrangian's
     Hessian (L - z^T c)."""
-    return jax.hessian(lambda q: jnp.dot(z_f, joint_heights(chain, q)))(q)
+    return height_derivatives(chain, q, z_f)[2]
 
 
 def into_limits(chain, q):

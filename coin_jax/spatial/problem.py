@@ -1,7 +1,7 @@
 """Spatial kinematics, tilting moment and Lagrangian (eq 1-3, 7 with m = 3).
 
-The Hessian is in closed form (`lagrangian_derivatives`); autodiff of `lagrangian` is its
-test reference.
+The Hessian is in closed form (`lagrangian_derivatives`), and so are the floor's rows and
+curvature (`height_derivatives`); autodiff of the kinematics is their test reference.
 """
 
 from __future__ import annotations
@@ -140,11 +140,35 @@ def _derivatives_from_frames(chain, rots, origins, lam, target, axis):
     a_f = jnp.sum(a * f_j, -1)
     b = p_j * (a @ w)[:, None] + tip * (a @ c_tip)[:, None] - origins * a_f[:, None]
     t = p_j @ w + jnp.dot(tip, c_tip) - jnp.sum(origins * f_j, -1)
+    jac = jnp.cross(a, tip - origins).T
+    return grad, _hessian(a, b, t), target - tip, jac
+
+
+def _hessian(a, b, t):
+    """The symmetric (n, n) with H_ij = a_i . b_j - (a_i . a_j) t_j for i <= j (a, b (n, 3),
+    t (n,)): the Hessian of sum_p c_p . r_p over points r_p fixed beyond their joints, with
+    b_j = sum_p (r_p - o_j)(c_p . a_j) and t_j = sum_p c_p . (r_p - o_j) over the points
+    beyond joint j, since d^2 r / dq_i dq_j = a_i x (a_j x (r - o_j)) for i <= j."""
     u = a @ b.T - (a @ a.T) * t[None, :]
     upper = jnp.arange(a.shape[0])[:, None] <= jnp.arange(a.shape[0])[None, :]
-    hess = jnp.where(upper, u, u.T)
-    jac = jnp.cross(a, tip - origins).T
-    return grad, hess, target - tip, jac
+    return jnp.where(upper, u, u.T)
+
+
+def height_derivatives(chain: SpatialChain, q, weights):
+    """The joint origins' heights y (n,) m in the base frame, their Jacobian dy/dq (n, n)
+    and the Hessian of weights . y (n, n) (weights (n,)), in closed form: origin j moves with
+    the joints before it, do_j/dq_i = a_i x (o_j - o_i) for i < j, so with
+    D_j = sum_{k>j} weights_k (o_k - o_j) `_hessian` has b_j = D_j (a_j)_y, t_j = (D_j)_y.
+    The floor's rows and curvature (spatial/newton.py)."""
+    rots, origins = joint_frames(chain, q)
+    a = jnp.einsum("nij,nj->ni", rots, chain.axes)
+    lower = jnp.arange(chain.n)[:, None] > jnp.arange(chain.n)[None, :]  # row j, column i < j
+    rows = jnp.where(lower, jnp.cross(a[None, :, :], origins[:, None, :] - origins[None, :, :])[
+        ..., 1], 0.0)
+    beyond = jnp.cumsum((weights[:, None] * origins)[::-1], 0)[::-1] - weights[:, None] * origins
+    mass = jnp.cumsum(weights[::-1])[::-1] - weights
+    d = beyond - mass[:, None] * origins
+    return origins[:, 1], rows, _hessian(a, d * a[:, 1:2], d[:, 1])
 
 
 def moment_scale(chain: SpatialChain):

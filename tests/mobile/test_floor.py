@@ -63,7 +63,7 @@ def test_cart_single_axis_with_a_floor_matches_slsqp():
     seeds) against SLSQP from 32 uniform starts (numpy seed 1); the plane is active on the
     last two targets (the unconstrained optimum's elbow is below it) and not on the first."""
     chain = mobile.load_robot(DATA / "cart.json").arm
-    targets = np.array([[0.65, 0.6, -0.1], [0.6, 0.52, 0.2], [0.5, 0.56, 0.3]])
+    targets = np.array([[0.65, 0.6, -0.1], [0.55, 0.56, 0.25], [0.5, 0.56, 0.3]])
     free = multistart_solve(chain, targets, n_seeds=32)
     ours = multistart_solve(chain, targets, n_seeds=32, floor=0.55)
     for i, target in enumerate(targets):

@@ -56,11 +56,12 @@ class SolverOptions:
         that the step descends; near a strict minimum the inertia is right and the exact
         Newton step is taken. Plain Newton (False) is the paper's method and converges to any
         KKT point, saddles included (docs/design.md); `coin_solve(method="paper")` uses it.
-    mu0, margin, barrier_max_iter: the interior point used wherever a planar arm has joint
-        limits: the initial barrier parameter (relative to the moment scale), how far starts
-        are moved inside their limits (at least min(margin, (hi - lo) / 4) rad), and its
-        iteration cap (the barrier path needs more steps than plain Newton: planar4 within
-        +-2.2 rad converges on 97.8 % of 1,000 targets in 30 iterations, 99.5 % in 80).
+    mu0, margin: the interior point used wherever an arm has joint limits (or a spatial one
+        a floor): the initial barrier parameter (relative to the moment scale) and how far
+        starts are moved inside their limits (at least min(margin, (hi - lo) / 4) rad).
+    barrier_max_iter: the planar interior point's iteration cap (the barrier path needs more
+        steps than plain Newton: planar4 within +-2.2 rad converges on 97.8 % of 1,000
+        targets in 30 iterations, 99.5 % in 80); the spatial one uses max_iter.
     """
 
     tol: float = 1e-10

@@ -48,7 +48,7 @@ from ..core.interior import (boundary_tau, clip_multipliers, fraction_to_boundar
                              halve_until, next_barrier)
 from ..core.solution import SolverOptions, Status, all_finite, classify
 from ..spatial.chain import SpatialChain
-from ..spatial.newton import (INERTIA_SHIFT, MU0, SINGULAR_TOL, STRICT_MIN, into_limits,
+from ..spatial.newton import (INERTIA_SHIFT, SINGULAR_TOL, STRICT_MIN, into_limits,
                               multistart_seeds, tangent_min_eig)
 from ..spatial.problem import (forward_kinematics, joint_heights, moment_scale, target_reachable,
                               tilting_moment)
@@ -190,12 +190,12 @@ def maxmin_solve(chain: SpatialChain, support: SupportPolygon, target, q0,
     scale, reach = moment_scale(chain)
     mask = _mask(chain, support, floor)
     finite = all_finite(target, q0)
-    q = into_limits(chain, jnp.where(finite, q0, 0.0))
+    q = into_limits(chain, jnp.where(finite, q0, 0.0), options.margin)
     target = jnp.where(finite, target, 0.0)
     x = jnp.concatenate([q, (jnp.min(edge_margins(chain, support, q)) / scale - START_GAP)[None]])
     c = _inequalities(chain, support, floor, x)
     feasible = jnp.all(jnp.where(mask, c > 0, True))
-    mu = jnp.asarray(MU0, q.dtype)
+    mu = jnp.asarray(options.mu0, q.dtype)
     z = jnp.where(mask & feasible, mu / c, 0.0)  # on the central path
     _, _, jac, _, a = _first_order(chain, support, floor, target, x, jnp.zeros(3, q.dtype), z)
     # least-squares lam for grad L = 0 on q's rows: J^T lam = (A^T z)_q

@@ -104,8 +104,7 @@ SINGULAR_TOL = 1e-10  # J lost rank: min |R_kk| <= SINGULAR_TOL max |R_kk| (R of
 NULL_TOL = 1e-10     # singular values below NULL_TOL x the largest span a null space
 SOLVE_TOL = 1e-8      # relative KKT residual of a step above which the solve counts as failed
 SOLVE_EPS = 100.0     # ... and at least SOLVE_EPS float eps (float32: 1.2e-5)
-MARGIN = SolverOptions.margin  # starts move at least min(MARGIN, (hi - lo) / 4) inside, rad
-MU0 = SolverOptions.mu0        # initial barrier parameter, relative to moment_scale
+MARGIN = SolverOptions.margin  # default: starts move at least min(MARGIN, (hi - lo) / 4) inside
 # spatial11, 16,000 COIN lanes (median 8, max 30 iterations): 6/64/3 took 0.42x the time of one
 # vmap over all lanes, 10/256/to the cap 0.73x (bench/spatial_newton.py, docs/benchmarks.md)
 FIRST_PASS = 6   # iterations every lane gets before the unfinished ones are compacted
@@ -194,11 +193,11 @@ def _floor_curvature(chain, q, z_f):
     return height_derivatives(chain, q, z_f)[2]
 
 
-def into_limits(chain, q):
-    """q (n,) with every limited joint strictly inside its limits (`core.interior.into_box`)
-    and the others unchanged."""
+def into_limits(chain, q, margin: float = MARGIN):
+    """q (n,) with every limited joint strictly inside its limits, at least min(margin,
+    (hi - lo) / 4) rad (`core.interior.into_box`), and the others unchanged."""
     lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
-    return jnp.where(free_joints(chain.joint_limits), q, into_box(q, lo, hi, MARGIN))
+    return jnp.where(free_joints(chain.joint_limits), q, into_box(q, lo, hi, margin))
 
 
 def _inner_box(chain):
@@ -502,8 +501,9 @@ def _step(chain, target, axis, options, bounds, st: _State) -> _State:
         st._replace(it=st.it + 1, singular=jnp.asarray(True)))
 
 
-def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
-    q = into_limits(chain, jnp.where(finite, q0, 0.0))  # keep NaNs out of the (idle) loop
+def _init(chain, target, q0, lam0, axis, bounds, finite, options) -> _State:
+    # NaNs kept out of the (idle) loop; options.margin and mu0 as planar/limits.py
+    q = into_limits(chain, jnp.where(finite, q0, 0.0), options.margin)
     lam = jnp.where(finite, lam0, 0.0)
     target = jnp.where(finite, target, 0.0)
     _, mask, floor = bounds
@@ -511,7 +511,7 @@ def _init(chain, target, q0, lam0, axis, bounds, finite) -> _State:
     flat = _flat(chain, grad, hess, jac)
     mask = _task_mask(mask, flat)
     slack = _slack(chain, q, bounds, mask)
-    mu_rel = jnp.asarray(MU0, q.dtype)
+    mu_rel = jnp.asarray(options.mu0, q.dtype)
     z = jnp.where(mask, mu_rel * moment_scale(chain)[0] / slack, 0.0)  # on the central path
     rows = _floor_rows(chain, q, floor)
     res = _errors(chain, grad, h, z, slack, mask, 0.0, rows)
@@ -591,7 +591,8 @@ def kernel(chain: SpatialChain, options: SolverOptions = SolverOptions(),
                                   lambda s: _step(chain, target, axis, options, bounds, s), st)
 
     return Kernel(
-        lambda t, q0, lam0: _init(chain, t, q0, lam0, axis, bounds, all_finite(t, q0, lam0)),
+        lambda t, q0, lam0: _init(chain, t, q0, lam0, axis, bounds, all_finite(t, q0, lam0),
+                                  options),
         lambda st, cap: _running(st, options, cap),
         iterate,
         lambda t, q0, lam0, st: _finish(chain, t, q0, lam0, st, options, axis, bounds),

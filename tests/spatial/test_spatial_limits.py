@@ -15,7 +15,7 @@ from scipy.optimize import minimize
 
 from coin_jax import spatial as sp
 from coin_jax import wrap_angle
-from coin_jax import Status
+from coin_jax import SolverOptions, Status
 
 ETA_TOL = 1e-7          # kg m: our optimum vs SLSQP's best
 Q_TOL = 1e-4            # rad: the optimal postures, wrapped
@@ -208,3 +208,22 @@ def test_panda_reaches_targets_in_front_within_its_limits(panda):
     sol = sp.multistart_solve(panda, targets, n_seeds=N_SEEDS)
     for t, target in enumerate(targets):
         assert_feasible(panda, target, task(sol, t))
+
+
+def test_the_options_barrier_and_margin_reach_the_interior_point():
+    """`SolverOptions.margin` and `mu0` are the spatial interior point's, as the planar
+    one's: a start on a limit is moved `margin` inside before the first step (seen at
+    max_iter 0), and another initial barrier takes another path to the same optimum."""
+    chain = turntable5([[-1.0, 1.0]] + [[-2.0, 2.0]] * 4)
+    solve = jax.jit(sp.newton_solve, static_argnames="options")
+    target = jnp.asarray(targets_within_limits(chain, np.random.default_rng(3), 1)[0])
+    q0 = jnp.array([-1.0, 0.3, 0.3, 0.3, 0.3])
+    for margin in (0.01, 0.2):
+        start = solve(chain, target, q0, jnp.zeros(3),
+                      options=SolverOptions(max_iter=0, margin=margin))
+        assert float(start.q[0]) == pytest.approx(-1.0 + margin, abs=1e-12)
+    sols = [solve(chain, target, q0, jnp.zeros(3), options=SolverOptions(mu0=mu0))
+            for mu0 in (1e-2, 1e-1)]
+    assert all(int(s.status) == Status.CONVERGED for s in sols)
+    assert abs(float(sols[0].eta) - float(sols[1].eta)) <= ETA_TOL
+    assert int(sols[0].iterations) != int(sols[1].iterations)

@@ -26,7 +26,7 @@ def add_arm_options(parser, arm_help: str, required: bool = False, robot: bool =
 def arm_and_floor(args):
     """(arm, floor) of --arm or --robot (the robot file's arm and floor), with --floor and
     --ignore-limits applied; arm None where neither is given. ValueError naming the file."""
-    if getattr(args, "robot", None):
+    if args.robot:
         if args.tip or args.base:
             raise ValueError("--tip/--base: only for a URDF arm; a robot file names its own")
         from ..api import without_limits

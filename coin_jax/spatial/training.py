@@ -210,7 +210,7 @@ def _continue_rays(chain, targets, found, q, lam, eta, floor=None):
     """Continuation along every ray at once (each sample warm-started from the ray's previous
     found one): it keeps the branch wherever it reaches the multistart optimum (docs/design.md
     fact 1); angles are unwrapped along each ray. Arrays (K, S, ...), updated copies."""
-    floor = None if floor is None else jnp.asarray(floor, dtype=float)
+    floor = None if floor is None else jnp.asarray(floor, jnp.result_type(float))
     q, lam, eta = q.copy(), lam.copy(), eta.copy()
     free = ~np.any(np.isfinite(np.asarray(chain.joint_limits)), axis=1)  # (n,) unbounded joints
     k_rays = np.arange(len(targets))

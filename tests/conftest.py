@@ -41,6 +41,9 @@ FAST_SUITE_XLA_FLAGS = "--xla_backend_optimization_level=0"
 
 
 def pytest_configure(config):
+    # the CLI keeps compiled programs in the user's cache (cli/compile_cache.py); tests that
+    # run it must not write there, and a test of that cache passes its own directory
+    os.environ["COIN_JAX_CACHE_DIR"] = "off"
     if config.getoption("markexpr") != FAST_SUITE:
         return
     os.environ["XLA_FLAGS"] = " ".join(  # before JAX starts its backend

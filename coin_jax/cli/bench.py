@@ -486,7 +486,7 @@ def add_parser(subparsers) -> None:
                                      "a count, or ids like 0,2, (default: one device; a CPU "
                                      "is one device unless XLA_FLAGS="
                                      "--xla_force_host_platform_device_count=N)")
-    b.set_defaults(func=run)
+    b.set_defaults(func=run, compile_cache=False)  # it times compiling
 
 
 def run(args) -> None:

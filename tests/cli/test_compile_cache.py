@@ -30,6 +30,31 @@ def test_only_the_benchmark_compiles_without_the_cache():
         assert getattr(parser.parse_args(argv), "compile_cache", True) is True
 
 
+_IN_USE = ("import jax; from coin_jax.cli.compile_cache import use_compile_cache; "
+           "print(use_compile_cache(), jax.config.jax_compilation_cache_dir)")
+
+
+def _in_use(env_changes):
+    """What `use_compile_cache` picks in a fresh process, and what JAX then uses."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(env_changes)
+    run = subprocess.run([sys.executable, "-c", _IN_USE], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    return run.stdout.split()
+
+
+def test_jax_settings_win_and_an_unusable_folder_means_no_cache(tmp_path):
+    assert _in_use({"COIN_JAX_CACHE_DIR": str(tmp_path / "c")}) == [str(tmp_path / "c")] * 2
+    assert (tmp_path / "c").is_dir()
+    assert _in_use({"COIN_JAX_CACHE_DIR": "off"}) == ["None", "None"]
+    mine = str(tmp_path / "jax")
+    assert _in_use({"COIN_JAX_CACHE_DIR": str(tmp_path / "c"),
+                    "JAX_COMPILATION_CACHE_DIR": mine}) == [mine, mine]
+    (tmp_path / "file").write_text("")
+    assert _in_use({"COIN_JAX_CACHE_DIR": str(tmp_path / "file" / "c")}) == ["None", "None"]
+
+
 def _solve(table, tasks, out, cache):
     """`coin-jax solve` in a fresh process, run in out's folder (where a relative cache
     directory would land)."""

@@ -4,7 +4,7 @@ Compiling dominates a short CLI run (a `coin-jax solve` of 16 spatial11 targets:
 an empty cache, 6.7 s rerun, `bench/cli_cache.py`); JAX's persistent cache lets a rerun of
 the same solver load its programs instead (README, Command line). Where the cache lives:
 
-    COIN_JAX_CACHE_DIR=off       no cache
+    COIN_JAX_CACHE_DIR=off       no cache (so does an empty value: never the working folder)
     COIN_JAX_CACHE_DIR=PATH      PATH
     (unset)                      $XDG_CACHE_HOME/coin_jax/xla, else ~/.cache/coin_jax/xla
 
@@ -30,7 +30,7 @@ def cache_dir(environ=os.environ) -> Path | None:
     """Where the CLI keeps compiled programs (module docstring), or None for no cache."""
     chosen = environ.get(ENV)
     if chosen is not None:
-        return None if chosen.strip().lower() == OFF else Path(chosen).expanduser()
+        return None if chosen.strip().lower() in ("", OFF) else Path(chosen).expanduser()
     base = environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "coin_jax" / "xla"
 

@@ -21,6 +21,7 @@ def test_the_cache_directory_follows_the_environment():
     assert cache_dir({"COIN_JAX_CACHE_DIR": "~/z"}) == Path.home() / "z"
     assert cache_dir({"COIN_JAX_CACHE_DIR": "off"}) is None
     assert cache_dir({"COIN_JAX_CACHE_DIR": " OFF "}) is None
+    assert cache_dir({"COIN_JAX_CACHE_DIR": ""}) is None
 
 
 def test_only_the_benchmark_compiles_without_the_cache():

@@ -71,6 +71,7 @@ def test_chunked_solve_equals_one_batch(tmp_path, table_file, capsys):
         np.testing.assert_allclose(float(a["eta"]), float(b["eta"]), atol=1e-12)
 
 
+@pytest.mark.slow  # 9-15 s of its own compiling: the fast suite keeps about 4 min
 def test_train_then_solve_with_paper_method(tmp_path, capsys):
     arm = write(tmp_path / "arm.json", json.dumps(
         {"kind": "planar", "name": "small", "link_lengths": [0.6, 0.5, 0.4],

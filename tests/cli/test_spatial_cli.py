@@ -115,6 +115,7 @@ def test_train_then_solve_round_trip(table, solved):
         assert float(row["eta"]) == pytest.approx(eta, abs=1e-9)
 
 
+@pytest.mark.slow  # 9-15 s of its own compiling: the fast suite keeps about 4 min
 def test_solve_with_devices_writes_the_single_device_answers(work, table, tasks, solved):
     """--devices shards the COIN pass (`spatial.coin_solve_sharded`; one device here, two in
     tests/spatial/test_spatial_sharding.py); the fallback and the file are the same."""

@@ -46,6 +46,7 @@ def test_tiago_maxmin_matches_slsqp_multistart(example_robot):
     assert two_smallest[1] - two_smallest[0] < REFERENCE_TOL
 
 
+@pytest.mark.slow  # 9-15 s of its own compiling: the fast suite keeps about 4 min
 def test_a_failing_task_is_a_status_and_leaves_the_others_alone():
     """vmapped over [a good target, a NaN target, one out of reach]: the first converges to a
     posture on the target whose smallest margin is the edge margins' minimum, the others end

@@ -210,6 +210,7 @@ def test_panda_reaches_targets_in_front_within_its_limits(panda):
         assert_feasible(panda, target, task(sol, t))
 
 
+@pytest.mark.slow  # 9-15 s of its own compiling: the fast suite keeps about 4 min
 def test_the_options_barrier_and_margin_reach_the_interior_point():
     """`SolverOptions.margin` and `mu0` are the spatial interior point's, as the planar
     one's: a start on a limit is moved `margin` inside before the first step (seen at

@@ -365,6 +365,7 @@ def test_an_almost_flat_roll_is_an_ordinary_joint():
     assert np.median(np.abs(np.asarray(wrap_angle(new.q[ok, 4] - np.asarray(q0)[ok, 4])))) > 0.1
 
 
+@pytest.mark.slow  # 9-15 s of its own compiling: the fast suite keeps about 4 min
 def test_multistart_finds_minima_on_a_wrist_roll_arm():
     """The dense solver labelled every optimum of a wrist-roll arm not_minimum, so multistart
     and training found no minimum at all ("0 of 40 radii")."""

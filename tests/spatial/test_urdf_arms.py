@@ -67,6 +67,7 @@ def test_coin_centre_accepts_rounded_urdf_axes_and_refuses_real_misses(example_r
         ["atlas", "atlas", "rays"]  # limits or no centre: atlas; the paper's setting: rays
 
 
+@pytest.mark.slow  # 9-15 s of its own compiling: the fast suite keeps about 4 min
 def test_slightly_tilted_axes_cost_iterations_not_errors():
     """turntable4 with its yaw and pitch axes tilted by half AXIS_TOL (worse than any URDF file
     here) and missing each other by half OFFSET_TOL: the turn about the actual axes lands

@@ -26,8 +26,10 @@ def timed_run(argv, cache, cwd) -> float:
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["COIN_JAX_CACHE_DIR"] = str(cache)
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "coin_jax", *argv], cwd=cwd, env=env, check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = subprocess.run([sys.executable, "-m", "coin_jax", *argv], cwd=cwd, env=env,
+                         capture_output=True, text=True)
+    if run.returncode:
+        raise SystemExit(f"coin-jax {' '.join(argv)} failed:\n{run.stderr[-2000:]}")
     return time.perf_counter() - start
 
 

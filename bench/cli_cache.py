@@ -34,16 +34,16 @@ def timed_run(argv, cache, cwd) -> float:
 
 
 def write_targets(path, arm_name, count):
+    """count random targets of the preset in the CLI's task format."""
     import jax
     jax.config.update("jax_enable_x64", True)
     from coin_jax import planar, spatial
     from coin_jax.cli.arms import resolve_arm
+    from coin_jax.cli.tasks import TASK_COLUMNS, arm_kind
     arm = resolve_arm(arm_name)
-    if arm_name.startswith("planar"):
-        targets, header = planar.random_targets(arm, count, seed=5), "px,py"
-    else:
-        targets, header = spatial.random_targets(arm, count, seed=5), "px,py,pz"
-    np.savetxt(path, targets, delimiter=",", header=header, comments="")
+    kind = arm_kind(arm)
+    targets = {"planar": planar, "spatial": spatial}[kind].random_targets(arm, count, seed=5)
+    np.savetxt(path, targets, delimiter=",", header=",".join(TASK_COLUMNS[kind]), comments="")
 
 
 def main(argv=None):

@@ -44,17 +44,14 @@ def source_of_instructions(hlo_text: str, by: str) -> tuple[dict, set]:
     the names of the container instructions (while loops, conditionals, calls)."""
     tables = {name: {} for name in SECTIONS}
     section = None
-    for line in hlo_text.splitlines():
+    for line in hlo_text.splitlines():  # each table: its name, then rows "ID TEXT"
+        row = re.match(r"(\d+) (.*)$", line)
         if line in SECTIONS:
             section = line
-            continue
-        if not line.strip() or line.startswith(("%", "ENTRY", "HloModule")):
-            section = None if line.startswith(("%", "ENTRY")) else section
-            continue
-        if section is None:
-            continue
-        key, rest = line.split(" ", 1)
-        tables[section][int(key)] = rest.strip().strip('"')
+        elif section and row:
+            tables[section][int(row.group(1))] = row.group(2).strip().strip('"')
+        else:
+            section = None
     locations = {}
     for key, text in tables["FileLocations"].items():
         m = re.search(r"file_name_id=(\d+) function_name_id=(\d+) line=(\d+)", text)

@@ -111,10 +111,11 @@ MARGIN = SolverOptions.margin  # default: starts move at least min(MARGIN, (hi -
 FIRST_PASS = 6   # iterations every lane gets before the unfinished ones are compacted
 BLOCK = 64       # lanes per vmapped block of `newton_solve_batch`
 TAIL_STEP = 3    # ... and iterations per compacted round of the unfinished lanes
-# lanes of a block whose inertia correction is computed gathered (`_inertia_lanes`): on
-# spatial11's COIN lanes (16,) took 6-8 % off coin_solve and added 0.9 s to its 13 s compile,
-# (8, 32) 9-11 % and 3.5 s
-SHIFT_GATHER = (16,)
+# lanes of a block whose inertia correction is computed at a time, gathered (`_inertia_lanes`):
+# on spatial11's COIN lanes gathering 16 took 6-8 % off coin_solve (Xeon VM); in rounds of 16,
+# not a gathered pass then the whole block where more need it, one copy of the correction
+# is compiled: about 3 s less compile for each solver program (AMD EPYC VM)
+SHIFT_GATHER = 16
 _LAGUERRE_ITERATIONS = 64     # cap of the smallest-eigenvalue iteration: 3-7 on random reduced
                               # Hessians, about 15 where a barrier term makes the spread 1e6
 
@@ -410,31 +411,27 @@ _inertia = jax.custom_batching.custom_vmap(_inertia_one)
 @_inertia.def_vmap
 def _inertia_lanes(axis_size, in_batched, m_zz, l0, pd, base):
     """`_inertia` over lanes (its vmap rule): the correction only for the lanes that need
-    it, gathered into the smallest of SHIFT_GATHER lanes that holds them (or all lanes).
+    it, SHIFT_GATHER at a time (gathered, corrected, scattered back, until none is left).
     The plain vmap of `rarely` computes it for every lane of a block where any lane needs
     it: 24 % of spatial11's COIN lane-iterations need it, about half the lanes in each of
     the first three iterations, a few per block after the fifth. Each lane's result is the
-    same function of its inputs (equal to round-off)."""
+    same function of its inputs (equal to round-off). One copy of the correction is
+    compiled: a batch of at most SHIFT_GATHER lanes takes the plain vmap."""
     m_zz, l0, pd, base = (x if batched else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))
                           for x, batched in zip((m_zz, l0, pd, base), in_batched))
-    need = ~pd
-    count = jnp.sum(need)
-    none = (jnp.zeros(axis_size, m_zz.dtype), l0)
+    if axis_size <= SHIFT_GATHER:
+        return jax.vmap(_inertia_one)(m_zz, l0, pd, base), (True, True)
 
-    def gathered(size):
-        def correct():
-            idx = jnp.nonzero(need, size=size, fill_value=axis_size)[0]
-            s, l = jax.vmap(_shifted)(m_zz.at[idx].get(mode="clip"),
-                                      base.at[idx].get(mode="clip"))
-            return none[0].at[idx].set(s, mode="drop"), none[1].at[idx].set(l, mode="drop")
-        return correct
+    def gather_round(carry):
+        need, shift, factor = carry
+        idx = jnp.nonzero(need, size=SHIFT_GATHER, fill_value=axis_size)[0]
+        s, l = jax.vmap(_shifted)(m_zz.at[idx].get(mode="clip"), base.at[idx].get(mode="clip"))
+        return (need.at[idx].set(False, mode="drop"), shift.at[idx].set(s, mode="drop"),
+                factor.at[idx].set(l, mode="drop"))
 
-    out, smaller = none, 0
-    for size in (k for k in SHIFT_GATHER if k < axis_size):
-        out = rarely((count > smaller) & (count <= size), gathered(size), out)
-        smaller = size
-    out = rarely(count > smaller, lambda: jax.vmap(_inertia_one)(m_zz, l0, pd, base), out)
-    return out, (True, True)
+    _, shift, factor = jax.lax.while_loop(lambda c: jnp.any(c[0]), gather_round,
+                                          (~pd, jnp.zeros(axis_size, m_zz.dtype), l0))
+    return (shift, factor), (True, True)
 
 
 def _reduce(jac, w):

@@ -246,6 +246,7 @@ def test_out_csv_keeps_limited_joint_angles_as_solved(tmp_path):
     np.testing.assert_allclose(written, [0.1, 3.5, 3.5 - 2 * np.pi, 0.2], atol=1e-12)
 
 
+@pytest.mark.slow  # 11-14 s (a training and two solves of their own): a CLI variant
 def test_ignore_limits_trains_and_loads_an_unlimited_table(tmp_path, capsys):
     arm = write(tmp_path / "arm.json", json.dumps(
         {"kind": "planar", "name": "limited", "link_lengths": [0.5, 0.5, 0.4, 0.3],

@@ -142,6 +142,7 @@ def test_more_mixed_tasks_than_one_pass_holds(planar4_table):
     np.testing.assert_allclose(one_pass.eta, passes.eta, atol=1e-12)
 
 
+@pytest.mark.slow  # 12-14 s on the AMD VM, mostly compiling a second program: a variant
 def test_chunks_equal_one_piece(planar4_table):
     """A batch solved in chunks (`map_chunks`, as coin_batch does beyond CHUNK tasks; here 3
     chunks of 834, the last one padded) gets the answers of the same batch in one piece."""

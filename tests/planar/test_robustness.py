@@ -46,6 +46,7 @@ def test_edge_case_targets_get_defined_statuses(planar4_table):
     assert status[0] in (Status.SINGULAR, Status.CONVERGED, Status.MAX_ITER)
 
 
+@pytest.mark.slow  # 11-17 s of its own arm's training and compiles
 def test_inner_boundary_of_an_arm_with_a_hole():
     arm = PlanarArm.create([1.0, 0.3, 0.2], [2.0, 1.0, 1.0])  # r_min = 0.5 m
     table = train(arm, n_samples=40, n_seeds=128, n_rays=3)

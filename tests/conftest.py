@@ -3,14 +3,18 @@
 Compilation dominates the suite (each distinct spatial solver shape compiles for 5-15 s).
 The suite runs on every core (pytest-xdist, `-n auto` in pyproject.toml, one file per
 worker so module fixtures are built once). The fast suite (the default marker selection)
-compiles with XLA's backend optimisation level 0: about half the compile time for slower
-code, which its small batches do not notice; results agree with the optimised build to
-round-off. Its workers share JAX's persistent compilation cache in pytest's cache directory
-(`.pytest_cache/d/jax-compilation`): a program one worker compiled is loaded by the other and
-by reruns (on 2 cores a rerun took 2:25 against 4:18-4:43 from an empty cache).
-`pytest --cache-clear` (or `-p no:cacheprovider`) starts from an empty cache. `-m slow` and
-`-m robots` (CI runs both) keep the default level, so every solver is also tested as users
-run it, and compile everything themselves.
+compiles with XLA's backend optimisation level 0 and XLA:CPU's older emitters
+(`--xla_cpu_use_fusion_emitters=false`, where this jaxlib knows that flag: XLA aborts on an
+unknown one): the spatial Newton loop compiles in 1.8 s against 7.5 s in the users' build,
+for slower code, which the tests' small batches do not notice (on a 2-core AMD EPYC VM the
+fast suite took 4:40 against 7:55). Results agree with the users' build to round-off, not
+bit for bit, so the tests of bit-for-bit properties (a task's answer whatever its batch or
+device count) are in `-m slow`. The fast suite's workers share JAX's persistent compilation
+cache in pytest's cache directory (`.pytest_cache/d/jax-compilation`): a program one worker
+compiled is loaded by the other and by reruns. `pytest --cache-clear` (or `-p
+no:cacheprovider`) starts from an empty cache. `-m slow` and `-m robots` (CI runs both)
+build as users do, so every solver is also tested as users run it, and compile everything
+themselves.
 
 Every compiled XLA:CPU program holds a few memory maps for as long as JAX caches it, and a
 process that reaches Linux's limit (`vm.max_map_count`, 65,530 by default) dies inside XLA
@@ -27,6 +31,8 @@ installed but broken extra cannot pass unnoticed).
 
 import gc
 import os
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -37,7 +43,8 @@ jax.config.update("jax_enable_x64", True)
 ROBOT_FIXTURES = {"panda", "example_robot"}
 CACHE_MIN_COMPILE_S = 0.5  # smaller programs compile faster than they load
 FAST_SUITE = "not slow and not robots"  # the marker selection of pyproject.toml's addopts
-FAST_SUITE_XLA_FLAGS = "--xla_backend_optimization_level=0"
+FAST_SUITE_XLA_FLAGS = ("--xla_backend_optimization_level=0",
+                        "--xla_cpu_use_fusion_emitters=false")  # the second from jaxlib 2025
 
 
 def pytest_configure(config):
@@ -46,14 +53,25 @@ def pytest_configure(config):
     os.environ["COIN_JAX_CACHE_DIR"] = "off"
     if config.getoption("markexpr") != FAST_SUITE:
         return
-    os.environ["XLA_FLAGS"] = " ".join(  # before JAX starts its backend
-        filter(None, [os.environ.get("XLA_FLAGS"), FAST_SUITE_XLA_FLAGS]))
+    flags = os.environ.get("XLA_FLAGS", "")
+    if FAST_SUITE_XLA_FLAGS[0] not in flags:  # xdist workers inherit the controller's
+        known = FAST_SUITE_XLA_FLAGS if xla_accepts(" ".join(FAST_SUITE_XLA_FLAGS)) \
+            else FAST_SUITE_XLA_FLAGS[:1]  # the level is older than every supported jaxlib
+        os.environ["XLA_FLAGS"] = " ".join(filter(None, [flags, *known]))  # before the backend
     cache = getattr(config, "cache", None)
     if cache is None:  # -p no:cacheprovider: no shared compilation cache
         return
     folder = str(cache.mkdir("jax-compilation"))
     jax.config.update("jax_compilation_cache_dir", folder)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
+
+
+def xla_accepts(flags: str) -> bool:
+    """Whether this jaxlib's XLA knows `flags` (XLA aborts a process on an unknown flag, so
+    a fresh one tries them)."""
+    probe = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
+                           env={**os.environ, "XLA_FLAGS": flags}, capture_output=True)
+    return probe.returncode == 0
 
 
 def memory_maps() -> int:

@@ -382,9 +382,10 @@ def _min_eig(a):
         s_new = s - step
         # Laguerre does not pass the smallest root in exact arithmetic: where s_new is not
         # below every eigenvalue it hit one (exact for m <= 2 or a multiple root) or passed
-        # it by round-off; either way it is the answer
+        # it by round-off; either way it is the answer. So is an s_new so close below one
+        # that the moments overflow (a pivot of 1e-160: the next step would be inf - inf)
         g, h, below = moments(s_new)
-        moving = below & (-step > 4 * eps * (jnp.abs(s_new) + size))
+        moving = below & jnp.isfinite(m * h - g * g) & (-step > 4 * eps * (jnp.abs(s_new) + size))
         return s_new, g, h, moving, it + 1
 
     g, h, _ = moments(s0)

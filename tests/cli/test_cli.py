@@ -147,6 +147,7 @@ def test_console_script_entry_point(tmp_path):
     assert result.returncode == 0 and "planar4" in result.stdout
 
 
+@pytest.mark.slow  # bit for bit: a property of the build users run (tests/conftest.py)
 def test_solve_with_devices_matches_the_single_device_path(tmp_path, table_file, capsys):
     """--devices goes through coin_jax.sharding (one device here; 8 in test_sharding.py)."""
     tasks = write(tmp_path / "tasks.csv", "px,py\n1.2,0.3\n3.0,0.0\n0.9,-0.2\n")

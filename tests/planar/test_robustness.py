@@ -139,6 +139,7 @@ def test_arm_json_with_wrong_types(tmp_path):
             load_arm(path)
 
 
+@pytest.mark.slow  # bit for bit: a property of the build users run (tests/conftest.py)
 @settings(max_examples=4, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2 ** 31 - 1), split=st.sampled_from([3, 11]))  # two shapes: two compiles

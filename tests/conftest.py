@@ -5,7 +5,7 @@ The suite runs on every core (pytest-xdist, `-n auto` in pyproject.toml, one fil
 worker so module fixtures are built once). The fast suite (the default marker selection)
 compiles with XLA's backend optimisation level 0 and XLA:CPU's older emitters
 (`--xla_cpu_use_fusion_emitters=false`, where this jaxlib knows that flag: XLA aborts on an
-unknown one): the spatial Newton loop compiles in 1.8 s against 7.5 s in the users' build,
+unknown one): the spatial Newton loop compiles in 1.8 s against 5.4 s at level 0 alone,
 for slower code, which the tests' small batches do not notice (on a 2-core AMD EPYC VM the
 fast suite took 4:40 against 7:55). Results agree with the users' build to round-off, not
 bit for bit, so the tests of bit-for-bit properties (a task's answer whatever its batch or

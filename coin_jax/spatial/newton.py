@@ -111,10 +111,9 @@ MARGIN = SolverOptions.margin  # default: starts move at least min(MARGIN, (hi -
 FIRST_PASS = 6   # iterations every lane gets before the unfinished ones are compacted
 BLOCK = 64       # lanes per vmapped block of `newton_solve_batch`
 TAIL_STEP = 3    # ... and iterations per compacted round of the unfinished lanes
-# lanes of a block whose inertia correction is computed at a time, gathered (`_inertia_lanes`):
-# on spatial11's COIN lanes gathering 16 took 6-8 % off coin_solve (Xeon VM); in rounds of 16,
-# not a gathered pass then the whole block where more need it, one copy of the correction
-# is compiled: about 3 s less compile for each solver program (AMD EPYC VM)
+# lanes gathered per round of the inertia correction (`_inertia_lanes`): gathering 16 took
+# 6-8 % off spatial11's coin_solve (Xeon VM); rounds, one copy of the correction compiled,
+# took about 3 s off each solver program's compile (AMD EPYC VM)
 SHIFT_GATHER = 16
 _LAGUERRE_ITERATIONS = 64     # cap of the smallest-eigenvalue iteration: 3-7 on random reduced
                               # Hessians, about 15 where a barrier term makes the spread 1e6

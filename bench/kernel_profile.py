@@ -15,6 +15,14 @@ functions, `--by function`) with their kernels per call and time; while loops an
 conditionals are containers, counted apart (their time is their kernels'). Times under the
 profiler are inflated (several times over for one target); the counts are exact. Without
 --table, a small table is trained first (a minute). Progress on stderr.
+
+    python bench/kernel_profile.py --kind planar --table T.npz --targets 100000 --compile
+
+`--compile` profiles the program's compilation instead of its run: XLA:CPU's own timers
+(its verbose log, switched on for this process and kept off the terminal) give the HLO
+passes' time and every kernel's LLVM compile time, attributed to source lines as above. The kernels' LLVM times are CPU
+time on XLA's compile threads (they overlap); kernels emitted another way (YNNPACK, LAPACK
+calls) have none.
 """
 
 from __future__ import annotations
@@ -24,9 +32,11 @@ import collections
 import glob
 import gzip
 import json
+import os
 import re
 import sys
 import tempfile
+import time
 
 SECTIONS = ("FileNames", "FunctionNames", "FileLocations", "StackFrames")
 
@@ -79,8 +89,9 @@ def source_of_instructions(hlo_text: str, by: str) -> tuple[dict, set]:
         m = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = ", line)
         frame = re.search(r"stack_frame_id=(\d+)", line)
         if m:
+            opcode = re.search(r" = [^=]*? ([a-z][\w-]*)\(", line)
             out[m.group(1)] = innermost(int(frame.group(1))) if frame else \
-                "(no metadata: copies, loop plumbing)"
+                f"(no metadata: {opcode.group(1) if opcode else '?'}, made by XLA)"
             if CONTAINERS.search(line):
                 containers.add(m.group(1))
     return out, containers
@@ -114,6 +125,64 @@ def profile(jitted, args, repeats: int, by: str, top: int):
         print(f"{t:9.1f} {count[where]:8.1f}  {where}")
 
 
+LLVM_MODULE = re.compile(r"Compiled LLVM module: (\S+) time: ([\d.]+) (us|ms|s) ")
+HLO_PASSES = re.compile(r"Running HLO passes on \[(\S+)\] for CPU time: ([\d.]+) (us|ms|s) ")
+UNIT_MS = {"us": 1e-3, "ms": 1.0, "s": 1e3}
+
+
+def kernel_of_module(module: str) -> str:
+    """The compiled instruction an LLVM module was emitted for:
+    __compute_module_<name>[_elemental]_kernel_module (or __compute_module_<name>) -> <name>
+    (a small dot is emitted elementally)."""
+    while module.startswith("__compute_module_"):
+        module = module[len("__compute_module_"):]
+    return module.removesuffix("_kernel_module").removesuffix("_elemental")
+
+
+def compile_profile(jitted, args, by: str, top: int, xla_log):
+    """Compile jitted(*args) and print its HLO passes' time and its kernels' LLVM time per
+    source, from XLA:CPU's log: `xla_log`, the file that fd 2 (the C++ log) goes to."""
+    lowered = jitted.lower(*args)
+    xla_log.seek(0, os.SEEK_END)
+    begin = xla_log.tell()
+    start = time.perf_counter()
+    compiled = lowered.compile()
+    wall = time.perf_counter() - start
+    xla_log.seek(begin)
+    text = xla_log.read()
+    sources, _ = source_of_instructions(compiled.as_text(), by)
+    passes = [float(m.group(2)) * UNIT_MS[m.group(3)] for m in HLO_PASSES.finditer(text)]
+    modules = [(kernel_of_module(m.group(1)), float(m.group(2)) * UNIT_MS[m.group(3)])
+               for m in LLVM_MODULE.finditer(text)]
+    if not modules:
+        raise SystemExit("no LLVM module timings in XLA's log (a jaxlib without XLA:CPU's "
+                         "verbose timers?)")
+    time_ms, count = collections.Counter(), collections.Counter()
+    for kernel, ms in modules:
+        where = sources.get(kernel, "(not in the compiled program's text)")
+        time_ms[where] += ms
+        count[where] += 1
+    print(f"compile: {wall:.2f} s wall; HLO passes {sum(passes) / 1e3:.2f} s; "
+          f"{len(modules)} kernels compiled by LLVM, {sum(time_ms.values()) / 1e3:.2f} s of "
+          f"CPU on XLA's compile threads")
+    print(f"{'LLVM ms':>9} {'kernels':>8}  source")
+    for where, ms in time_ms.most_common(top):
+        print(f"{ms:9.1f} {count[where]:8d}  {where}")
+
+
+def capture_xla_log():
+    """Switch XLA's verbose timers on (read when jax loads) and send fd 2, where XLA's C++
+    log goes, to a temporary file; Python's stderr keeps the terminal. Returns the file."""
+    os.environ["TF_CPP_MIN_LOG_LEVEL"] = "0"
+    os.environ["TF_CPP_VMODULE"] = "ir_compiler=1,cpu_compiler=1"
+    xla_log = tempfile.TemporaryFile(mode="w+")
+    sys.stderr.flush()
+    terminal = os.dup(2)
+    os.dup2(xla_log.fileno(), 2)
+    sys.stderr = os.fdopen(terminal, "w", buffering=1)
+    return xla_log
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--kind", choices=("spatial", "planar"), default="spatial")
@@ -122,7 +191,10 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--by", choices=("line", "function"), default="line")
     parser.add_argument("--top", type=int, default=30)
+    parser.add_argument("--compile", action="store_true",
+                        help="profile the compilation instead of the run")
     args = parser.parse_args(argv)
+    xla_log = capture_xla_log() if args.compile else None  # before jax loads
     import jax
     jax.config.update("jax_enable_x64", True)
     import numpy as np
@@ -149,6 +221,10 @@ def main(argv=None):
             table = planar.train(planar.preset("planar4"), n_samples=80, n_seeds=256)
         targets = planar.random_targets(table.arm, args.targets, seed=1)
         jitted = jax.jit(lambda t: planar.coin_solve(table, t))
+    if args.compile:
+        log(f"{args.kind}, {args.targets} target(s): compiling ...")
+        compile_profile(jitted, (np.asarray(targets),), args.by, args.top, xla_log)
+        return
     log(f"{args.kind}, {args.targets} target(s), {args.repeats} traced calls ...")
     profile(jitted, (np.asarray(targets),), args.repeats, args.by, args.top)
 

@@ -34,13 +34,20 @@ def axis_rotation(axis, angle):
     return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
 
 
+def _rotate(rot, v):
+    """rot @ v for rotations (..., 3, 3) and vectors (..., 3), as products and a sum of three
+    terms: XLA:CPU fuses those with their neighbours, where every matrix-vector dot is a
+    kernel of its own, with an LLVM compile of its own (docs/benchmarks.md)."""
+    return jnp.sum(rot * v[..., None, :], -1)
+
+
 def joint_frames(chain: SpatialChain, q):
     """Moved frame of every joint in the base frame (eq 2): rotations (n, 3, 3), origins (n, 3).
     One posture q (n,); vmap for batches."""
     rot, pos = jnp.eye(3), jnp.zeros(3)
     rots, poss = [], []
     for i in range(chain.n):  # n is static: an unrolled chain product
-        pos = pos + rot @ chain.origin_xyz[i]
+        pos = pos + _rotate(rot, chain.origin_xyz[i])
         rot = rot @ chain.origin_rot[i] @ axis_rotation(chain.axes[i], q[i])
         rots.append(rot)
         poss.append(pos)
@@ -54,27 +61,31 @@ def joint_heights(chain: SpatialChain, q):
 
 def forward_kinematics(chain: SpatialChain, q):
     """Tip position P(q), (3,)."""
-    rots, poss = joint_frames(chain, q)
-    return poss[-1] + rots[-1] @ chain.tip_xyz
+    return _tip_position(chain, *joint_frames(chain, q))
+
+
+def _tip_position(chain: SpatialChain, rots, poss):
+    """The tip position from the joint frames (`joint_frames`)."""
+    return poss[-1] + _rotate(rots[-1], chain.tip_xyz)
 
 
 def tip_transform(chain: SpatialChain, q):
     """Homogeneous 4x4 pose of the tip frame (the last joint's orientation)."""
     rots, poss = joint_frames(chain, q)
-    top = jnp.concatenate([rots[-1], (poss[-1] + rots[-1] @ chain.tip_xyz)[:, None]], 1)
+    top = jnp.concatenate([rots[-1], _tip_position(chain, rots, poss)[:, None]], 1)
     return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]])], 0)
 
 
 def com_positions(chain: SpatialChain, q):
     """COM of every link in the base frame, (n, 3)."""
     rots, poss = joint_frames(chain, q)
-    return poss + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
+    return poss + _rotate(rots, chain.link_coms)
 
 
 def joint_axes_world(chain: SpatialChain, q):
     """Every joint's axis in the base frame, (n, 3)."""
     rots, _ = joint_frames(chain, q)
-    return jnp.einsum("nij,nj->ni", rots, chain.axes)
+    return _rotate(rots, chain.axes)
 
 
 def moment_vector(chain: SpatialChain, q, point=None):
@@ -82,8 +93,8 @@ def moment_vector(chain: SpatialChain, q, point=None):
     the external tip force (r_tip - point) x F_tip and the external moment."""
     point = jnp.zeros(3) if point is None else point
     rots, poss = joint_frames(chain, q)
-    coms = poss + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
-    tip = poss[-1] + rots[-1] @ chain.tip_xyz
+    coms = poss + _rotate(rots, chain.link_coms)
+    tip = _tip_position(chain, rots, poss)
     r = jnp.concatenate([chain.base_com[None], coms, tip[None]]) - point
     m = jnp.concatenate([chain.base_mass[None], chain.link_masses])
     forces = jnp.concatenate([-m[:, None] * jnp.array([0.0, 1.0, 0.0]), chain.tip_force[None]])
@@ -127,9 +138,9 @@ def lagrangian_derivatives(chain: SpatialChain, q, lam, target, axis: TippingAxi
 
 def _derivatives_from_frames(chain, rots, origins, lam, target, axis):
     """`lagrangian_derivatives` from the joint frames (rots (n, 3, 3), origins (n, 3))."""
-    a = jnp.einsum("nij,nj->ni", rots, chain.axes)
-    coms = origins + jnp.einsum("nij,nj->ni", rots, chain.link_coms)
-    tip = origins[-1] + rots[-1] @ chain.tip_xyz
+    a = _rotate(rots, chain.axes)
+    coms = origins + _rotate(rots, chain.link_coms)
+    tip = _tip_position(chain, rots, origins)
     w = jnp.cross(jnp.array([0.0, 1.0, 0.0], a.dtype), axis.direction)
     c_tip = lam + jnp.cross(axis.direction, chain.tip_force)
     mass_j = jnp.cumsum(chain.link_masses[::-1])[::-1]                        # (n,)
@@ -159,7 +170,7 @@ def _height_rows(chain: SpatialChain, q):
     Jacobian dy/dq (n, n): origin j moves with the joints before it, do_j/dq_i = a_i x
     (o_j - o_i) for i < j."""
     rots, origins = joint_frames(chain, q)
-    a = jnp.einsum("nij,nj->ni", rots, chain.axes)
+    a = _rotate(rots, chain.axes)
     lower = jnp.arange(chain.n)[:, None] > jnp.arange(chain.n)[None, :]  # row j, column i < j
     rows = jnp.where(lower, jnp.cross(a[None, :, :], origins[:, None, :] - origins[None, :, :])[
         ..., 1], 0.0)

@@ -20,9 +20,9 @@ profiler are inflated (several times over for one target); the counts are exact.
 
 `--compile` profiles the program's compilation instead of its run: XLA:CPU's own timers
 (its verbose log, switched on for this process and kept off the terminal) give the HLO
-passes' time and every kernel's LLVM compile time, attributed to source lines as above. The kernels' LLVM times are CPU
-time on XLA's compile threads (they overlap); kernels emitted another way (YNNPACK, LAPACK
-calls) have none.
+passes' time and every kernel's LLVM compile time, attributed to source lines as above. The
+LLVM times are CPU time on XLA's compile threads (they overlap); kernels emitted another way
+(YNNPACK, LAPACK calls) have none.
 """
 
 from __future__ import annotations
@@ -155,8 +155,8 @@ def compile_profile(jitted, args, by: str, top: int, xla_log):
     modules = [(kernel_of_module(m.group(1)), float(m.group(2)) * UNIT_MS[m.group(3)])
                for m in LLVM_MODULE.finditer(text)]
     if not modules:
-        raise SystemExit("no LLVM module timings in XLA's log (a jaxlib without XLA:CPU's "
-                         "verbose timers?)")
+        raise SystemExit("no LLVM module timings in XLA's log (a compile-cache hit, or a "
+                         "jaxlib without XLA:CPU's verbose timers?)")
     time_ms, count = collections.Counter(), collections.Counter()
     for kernel, ms in modules:
         where = sources.get(kernel, "(not in the compiled program's text)")

@@ -46,6 +46,17 @@ def rarely(pred, fn: Callable, default):
                               (pred, default))[1]
 
 
+def first_true(mask, size: int, fill: int):
+    """The indices of the first `size` True entries of a 1-D mask, in order, padded with
+    `fill`: `jnp.nonzero(mask, size=size, fill_value=fill)[0]`, with one cumulative sum and
+    one scatter where nonzero's lowering has two cumulative sums and a scatter-add (each
+    cumulative sum several kernels for XLA:CPU to compile)."""
+    rank = jnp.cumsum(mask) - 1
+    slot = jnp.where(mask & (rank < size), rank, size)
+    return jnp.full(size, fill, rank.dtype).at[slot].set(
+        jnp.arange(mask.shape[0], dtype=rank.dtype), mode="drop", unique_indices=True)
+
+
 def map_blocks(fn: Callable, args, block: int):
     """vmap(fn)(*args) over the leading axis in blocks of at most `block` rows
     (`map_chunks`): a block's intermediates stay in cache, where one batch-wide vmap streams
@@ -87,7 +98,7 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
         state, r, _ = carry
         in_order = r < fresh
         idx = jax.lax.cond(in_order, lambda: jnp.minimum(r * size + jnp.arange(size), batch),
-                           lambda: jnp.nonzero(unfinished(state), size=size, fill_value=batch)[0])
+                           lambda: first_true(unfinished(state), size, batch))
         sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), state)
         sub = sub._replace(active=sub.active & (idx < batch))  # fill lanes stay idle
         tail = kernel.max_iter if tail_step is None else \

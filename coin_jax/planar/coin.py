@@ -42,7 +42,7 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
-from ..core.batching import map_chunks, solve_batch
+from ..core.batching import first_true, map_chunks, solve_batch
 from ..core.fits import PolyFit, evaluate_fit
 from ..core.selection import best_candidate
 from ..core.solution import Solution, SolverOptions
@@ -288,7 +288,7 @@ def best_over_candidates(solve, targets, starts: _Starts, capacity: int | None =
 
     def one_pass(state):
         round_, pending, best = state
-        tasks = jnp.nonzero(pending, size=chosen, fill_value=t)[0]
+        tasks = first_true(pending, chosen, t)
         valid = tasks < t
         tasks = jnp.minimum(tasks, t - 1)
         first, theirs = batch(jnp.where(round_ == 0, targets, jnp.nan), tasks, valid)

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.angles import angle_gap
-from ..core.batching import chunked
+from ..core.batching import chunked, first_true
 from ..core.interior import free_joints
 from ..core.solution import Solution, SolverOptions, Status
 from .chain import SpatialChain
@@ -106,7 +106,7 @@ def nearest_first(dist, k: int):
 
     start = (jnp.asarray(-1.0, dist.dtype), jnp.max(dist), jnp.asarray(dist.shape[0]), 0)
     hi = jax.lax.while_loop(lambda c: (c[2] > k) & (c[3] < BISECTIONS), body, start)[1]
-    idx = jnp.nonzero(dist <= hi, size=k, fill_value=0)[0]
+    idx = first_true(dist <= hi, k, 0)
     return idx[jnp.argsort(dist[idx], stable=True)]
 
 

@@ -85,7 +85,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.angles import wrap_angle
-from ..core.batching import Kernel, chunked, map_blocks, rarely, solve_batch
+from ..core.batching import Kernel, chunked, first_true, map_blocks, rarely, solve_batch
 from ..core.interior import (ACTIVE_TOL, active_in_limits, boundary_tau, clip_multipliers,
                              fraction_to_boundary, free_joints, halve_until, into_box,
                              next_barrier, uniform_in_limits)
@@ -424,7 +424,7 @@ def _inertia_lanes(axis_size, in_batched, m_zz, l0, pd, base):
 
     def gather_round(carry):
         need, shift, factor = carry
-        idx = jnp.nonzero(need, size=SHIFT_GATHER, fill_value=axis_size)[0]
+        idx = first_true(need, SHIFT_GATHER, axis_size)
         s, l = jax.vmap(_shifted)(m_zz.at[idx].get(mode="clip"), base.at[idx].get(mode="clip"))
         return (need.at[idx].set(False, mode="drop"), shift.at[idx].set(s, mode="drop"),
                 factor.at[idx].set(l, mode="drop"))

@@ -1,4 +1,4 @@
-"""The small shared kernels of core/: block-wise vmap and angle gaps."""
+"""The small shared kernels of core/: block-wise vmap, compaction indices and angle gaps."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coin_jax.core.angles import angle_gap, wrap_angle
-from coin_jax.core.batching import map_blocks
+from coin_jax.core.batching import first_true, map_blocks
 
 
 @pytest.mark.parametrize("rows, block", [(10, 4), (12, 4), (3, 8), (1, 1)])
@@ -21,6 +21,17 @@ def test_map_blocks_is_vmap_whatever_the_block(rows, block):
     for key in want:
         assert got[key].shape == want[key].shape
         np.testing.assert_array_equal(got[key], want[key])
+
+
+@pytest.mark.parametrize("length, size", [(1, 1), (10, 3), (100, 100), (64, 16), (5000, 1024)])
+@pytest.mark.parametrize("share", [0.0, 0.02, 0.5, 1.0])
+def test_first_true_is_nonzero_with_a_size(length, size, share):
+    """The compaction's indices equal jnp.nonzero's (the reference), fill included."""
+    mask = jnp.asarray(np.random.default_rng(length + size).uniform(size=length) < share)
+    got = jax.jit(first_true, static_argnums=(1, 2))(mask, size, length)
+    want = jnp.nonzero(mask, size=size, fill_value=length)[0]
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)
 
 
 def test_angle_gap_is_the_magnitude_of_the_wrapped_angle():

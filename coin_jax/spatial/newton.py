@@ -343,8 +343,10 @@ def _min_eig(a):
     """Smallest eigenvalue of the symmetric a (m, m): Householder tridiagonalisation, then
     Laguerre's iteration on det(T - s I) from Gershgorin's lower bound. For a polynomial with
     real roots Laguerre's method from the left of the smallest root increases monotonically
-    to it (cubically near it); the LDL^T pivots of T - s I give p'/p and p''/p by recurrence.
-    The same number as eigvalsh's first to a few units of round-off, without LAPACK."""
+    to it (cubically near it). The iteration runs on T / size (size: Gershgorin's bound on
+    |T|'s eigenvalues), whose characteristic polynomials stay below 4^k (no overflow for
+    m < 60 in float32). The same number as eigvalsh's first to a few units of round-off,
+    without LAPACK."""
     m = a.shape[0]
     if m == 1:
         return a[0, 0]
@@ -352,27 +354,32 @@ def _min_eig(a):
     t = a
     for j in range(m - 2):  # T = H_{m-3} ... H_0 A H_0 ... H_{m-3}, tridiagonal
         t = _congruence([_reflector(jnp.where(rows > j, t[:, j], 0.0), j + 1)], t)
-    alpha = jnp.diagonal(t)
-    off2 = jnp.diagonal(t, 1) ** 2
-    off = jnp.sqrt(off2)
+    alpha, off = jnp.diagonal(t), jnp.abs(jnp.diagonal(t, 1))
+    size = jnp.max(jnp.abs(alpha)) + 2 * jnp.max(off)
+    size = jnp.where(size > 0, size, 1.0)  # a zero matrix: Laguerre's first step gives 0
+    alpha, off = alpha / size, off / size
+    off2 = off * off
     radius = jnp.concatenate([off, jnp.zeros(1, t.dtype)]) + jnp.concatenate(
         [jnp.zeros(1, t.dtype), off])
-    size = jnp.max(jnp.abs(alpha)) + 2 * jnp.max(off) + jnp.finfo(t.dtype).tiny
     eps = jnp.finfo(t.dtype).eps
-    s0 = jnp.min(alpha - radius) - 1e-3 * size
+    s0 = jnp.min(alpha - radius) - 1e-3
 
     def moments(s):
-        """G = sum 1/(s - l_i), H = sum 1/(s - l_i)^2 and whether s is below every l_i."""
-        d, d1, d2 = alpha[0] - s, -jnp.ones_like(s), jnp.zeros_like(s)
-        g, h2, ok = d1 / d, -(d1 / d) ** 2, d > 0
+        """G = sum 1/(s - l_i), H = sum 1/(s - l_i)^2 and whether s is below every l_i, from
+        the characteristic polynomials p_k of T's leading blocks and their derivatives,
+        p_k = (alpha_k - s) p_{k-1} - off_{k-1}^2 p_{k-2}: no division inside, so that XLA
+        fuses the recurrence (the LDL^T pivots' form, a division per row, ran 1.6x slower
+        over 1,024 lanes). s is below every eigenvalue where every p_k > 0 (Sturm)."""
+        one, zero = jnp.ones_like(s), jnp.zeros_like(s)
+        p, dp, ddp = (one, alpha[0] - s), (zero, -one), (zero, zero)
+        ok = p[1] > 0
         for k in range(1, m):
-            inv = 1.0 / d
-            d, d1, d2 = (alpha[k] - s - off2[k - 1] * inv, -1.0 + off2[k - 1] * d1 * inv ** 2,
-                         off2[k - 1] * (d2 * d - 2 * d1 ** 2) * inv ** 3)
-            ok = ok & (d > 0)
-            g = g + d1 / d
-            h2 = h2 + d2 / d - (d1 / d) ** 2
-        return g, -h2, ok
+            w, b = alpha[k] - s, off2[k - 1]
+            p, dp, ddp = ((p[1], w * p[1] - b * p[0]), (dp[1], w * dp[1] - p[1] - b * dp[0]),
+                          (ddp[1], w * ddp[1] - 2.0 * dp[1] - b * ddp[0]))
+            ok = ok & (p[1] > 0)
+        g = dp[1] / p[1]  # (log p_m)'
+        return g, g * g - ddp[1] / p[1], ok
 
     def body(c):
         s, g, h, _, it = c
@@ -382,14 +389,14 @@ def _min_eig(a):
         # Laguerre does not pass the smallest root in exact arithmetic: where s_new is not
         # below every eigenvalue it hit one (exact for m <= 2 or a multiple root) or passed
         # it by round-off; either way it is the answer. So is an s_new so close below one
-        # that the moments overflow (a pivot of 1e-160: the next step would be inf - inf)
+        # that the moments overflow (p_m of 1e-160: the next step would be inf - inf)
         g, h, below = moments(s_new)
-        moving = below & jnp.isfinite(m * h - g * g) & (-step > 4 * eps * (jnp.abs(s_new) + size))
+        moving = below & jnp.isfinite(m * h - g * g) & (-step > 4 * eps * (jnp.abs(s_new) + 1))
         return s_new, g, h, moving, it + 1
 
     g, h, _ = moments(s0)
-    return jax.lax.while_loop(lambda c: c[3] & (c[4] < _LAGUERRE_ITERATIONS), body,
-                              (s0, g, h, jnp.asarray(True), jnp.asarray(0)))[0]
+    return size * jax.lax.while_loop(lambda c: c[3] & (c[4] < _LAGUERRE_ITERATIONS), body,
+                                     (s0, g, h, jnp.asarray(True), jnp.asarray(0)))[0]
 
 
 def _shifted(m_zz, base):

@@ -285,6 +285,21 @@ def test_min_eig_matches_eigvalsh(m):
     assert np.all(np.abs(got - want) <= EIG_TOL * np.maximum(size, 1.0))
 
 
+@pytest.mark.parametrize("m", [2, 3, 8])
+def test_min_eig_scales_with_the_matrix(m):
+    """The iteration runs on the matrix over its Gershgorin size, so the eigenvalue scales
+    with the matrix (1e-100 ... 1e100: the tridiagonalisation squares the entries) and a
+    zero matrix gives 0 (NaN when the recurrence ran in the matrix's own units)."""
+    rng = np.random.default_rng(10 + m)
+    a = rng.normal(size=(m, m))
+    a = a + a.T
+    scales = np.array([1e-100, 1e-20, 1.0, 1e20, 1e100])
+    got = np.asarray(jax.jit(jax.vmap(snewton._min_eig))(jnp.asarray(scales[:, None, None] * a)))
+    want = scales * np.linalg.eigvalsh(a)[0]
+    assert np.all(np.abs(got - want) <= EIG_TOL * scales * np.abs(a).max())
+    assert abs(float(jax.jit(snewton._min_eig)(jnp.zeros((m, m))))) <= 1e-15
+
+
 # --------------------------------------------------------------------------- flat joints
 def roll_chain(limits=None):
     """turntable + 3 pitch joints, then a wrist roll about the last link (x), whose COM and

@@ -21,6 +21,11 @@ from ..core.solution import Solution, Status
 from ..planar import PlanarArm, moment_coefficients
 
 FEASIBILITY_TOL = 1e-8  # m, largest |P_d - FK(q)| of an answer that counts as reaching P_d
+# SLSQP's stopping tolerance on eta (kg m). Its iterates stall about 1.5e-11 above the optimum
+# (planar4 at R = 1.4 m, beta = 10 deg: 4.72349587411 against coin_jax's 4.72349587410), so a
+# tighter ftol can make it cycle to its iteration limit and report a failure from a start that
+# differs in the last bits (1e-14: 300 iterations; 1e-13: 46; 1e-12: 6).
+SLSQP_FTOL = 1e-12
 PEERS = ("slsqp", "ipopt")
 
 
@@ -59,7 +64,7 @@ def _slsqp(problem: PeerProblem):
                 "fun": lambda q: np.array([l @ np.cos(q) - target[0], l @ np.sin(q) - target[1]]),
                 "jac": lambda q: np.stack([-l * np.sin(q), l * np.cos(q)])}
         r = minimize(lambda q: a @ np.cos(q), q0, jac=lambda q: -a * np.sin(q), method="SLSQP",
-                     constraints=[cons, *limits], options={"maxiter": 300, "ftol": 1e-14})
+                     constraints=[cons, *limits], options={"maxiter": 300, "ftol": SLSQP_FTOL})
         return r.x, bool(r.success), int(r.nit)
     return run
 

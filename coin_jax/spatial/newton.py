@@ -368,8 +368,9 @@ def _min_eig(a):
         """G = sum 1/(s - l_i), H = sum 1/(s - l_i)^2 and whether s is below every l_i, from
         the characteristic polynomials p_k of T's leading blocks and their derivatives,
         p_k = (alpha_k - s) p_{k-1} - off_{k-1}^2 p_{k-2}: no division inside, so that XLA
-        fuses the recurrence (the LDL^T pivots' form, a division per row, ran 1.6x slower
-        over 1,024 lanes). s is below every eigenvalue where every p_k > 0 (Sturm)."""
+        fuses the recurrence (the LDL^T pivots' form, a division per row, ran 1.9x slower
+        over 1,024 lanes, docs/benchmarks.md). s is below every eigenvalue where every
+        p_k > 0 (Sturm)."""
         one, zero = jnp.ones_like(s), jnp.zeros_like(s)
         p, dp, ddp = (one, alpha[0] - s), (zero, -one), (zero, zero)
         ok = p[1] > 0

@@ -116,31 +116,21 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
 
 def map_chunks(solve: Callable, args, chunk: int):
     """solve(*args) -> pytree of arrays with a leading row axis, over equal chunks of at most
-    `chunk` rows of args (arrays with that leading axis) one after another (jittable, one
-    `lax.fori_loop`): a large batch's intermediates then stay in cache. `solve` must treat
-    rows independently: the last chunk ends at the last row and overlaps the one before it
-    (those rows are solved twice, from the same inputs), so no array is padded or copied
-    on the way in or out. At most `chunk` rows: solve(*args)."""
+    `chunk` rows of args (arrays with that leading axis) one after another (jittable:
+    `lax.map`; the last chunk padded with copies of the first row, dropped from the result):
+    a large batch's intermediates then stay in cache. At most `chunk` rows: solve(*args)."""
     batch = jax.tree_util.tree_leaves(args)[0].shape[0]
     if batch <= chunk:
         return solve(*args)
     count = math.ceil(batch / chunk)
     size = math.ceil(batch / count)
 
-    def piece(i):
-        start = jnp.minimum(i * size, batch - size)
-        return start, solve(*jax.tree_util.tree_map(
-            lambda x: jax.lax.dynamic_slice_in_dim(x, start, size), args))
+    def split(x):
+        x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (count * size - batch, *x.shape[1:]))])
+        return x.reshape(count, size, *x.shape[1:])
 
-    shapes = jax.eval_shape(lambda: piece(0)[1])
-    out = jax.tree_util.tree_map(lambda s: jnp.zeros((batch, *s.shape[1:]), s.dtype), shapes)
-
-    def body(i, out):
-        start, part = piece(i)
-        return jax.tree_util.tree_map(
-            lambda o, p: jax.lax.dynamic_update_slice_in_dim(o, p, start, 0), out, part)
-
-    return jax.lax.fori_loop(0, count, body, out)
+    out = jax.lax.map(lambda a: solve(*a), jax.tree_util.tree_map(split, args))
+    return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:])[:batch], out)
 
 
 def chunked(solve: Callable, targets, chunk: int, progress: bool = False,

@@ -297,6 +297,8 @@ def test_min_eig_scales_with_the_matrix(m):
     got = np.asarray(jax.jit(jax.vmap(snewton._min_eig))(jnp.asarray(scales[:, None, None] * a)))
     want = scales * np.linalg.eigvalsh(a)[0]
     assert np.all(np.abs(got - want) <= EIG_TOL * scales * np.abs(a).max())
+    # the zero matrix's eigenvalue is exactly 0; Laguerre's one step leaves round-off of
+    # order eps (2e-19 measured for m = 8)
     assert abs(float(jax.jit(snewton._min_eig)(jnp.zeros((m, m))))) <= 1e-15
 
 

@@ -41,17 +41,33 @@ def _rotate(rot, v):
     return jnp.sum(rot * v[..., None, :], -1)
 
 
+def _joint_terms(chain: SpatialChain):
+    """(R0, R0 K, R0 K^2) per joint, (n, 3, 3) each: R0 the fixed rotation, K the axis's cross
+    matrix, so that joint i turns by R0 axis_rotation(a, q) = R0 + sin q R0 K + (1 - cos q)
+    R0 K^2 (Rodrigues). They depend on the chain alone, so a loop computes them once."""
+    a = chain.axes
+    zero = jnp.zeros_like(a[:, 0])
+    k = jnp.stack([jnp.stack([zero, -a[:, 2], a[:, 1]], -1),
+                   jnp.stack([a[:, 2], zero, -a[:, 0]], -1),
+                   jnp.stack([-a[:, 1], a[:, 0], zero], -1)], -2)
+    r0_k = chain.origin_rot @ k
+    return chain.origin_rot, r0_k, r0_k @ k
+
+
 def joint_frames(chain: SpatialChain, q):
     """Moved frame of every joint in the base frame (eq 2): rotations (n, 3, 3), origins (n, 3).
-    One posture q (n,); vmap for batches."""
-    rot, pos = jnp.eye(3), jnp.zeros(3)
-    rots, poss = [], []
-    for i in range(chain.n):  # n is static: an unrolled chain product
-        pos = pos + _rotate(rot, chain.origin_xyz[i])
-        rot = rot @ chain.origin_rot[i] @ axis_rotation(chain.axes[i], q[i])
-        rots.append(rot)
-        poss.append(pos)
-    return jnp.stack(rots), jnp.stack(poss)
+    One posture q (n,); vmap for batches. One 3 x 3 product per joint: the joint's fixed
+    rotation is composed with its axis terms beforehand (`_joint_terms`)."""
+    r0, r0_k, r0_kk = _joint_terms(chain)
+    turn = r0 + jnp.sin(q)[:, None, None] * r0_k + (1.0 - jnp.cos(q))[:, None, None] * r0_kk
+    rots = [turn[0]]
+    for i in range(1, chain.n):  # n is static: an unrolled chain product
+        rots.append(rots[-1] @ turn[i])
+    rots = jnp.stack(rots)
+    # origin i = sum_{j <= i} R_{j-1} origin_xyz[j] (R_{-1} = I): one batched rotation and a
+    # cumulative sum, where a rotation per joint ended a fused kernel per joint
+    before = jnp.concatenate([jnp.eye(3, dtype=rots.dtype)[None], rots[:-1]])
+    return rots, jnp.cumsum(_rotate(before, chain.origin_xyz), 0)
 
 
 def joint_heights(chain: SpatialChain, q):

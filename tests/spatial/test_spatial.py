@@ -37,14 +37,25 @@ def _skew(v):
 
 
 def _fk_homogeneous(chain, q):
-    """Independent FK: 4x4 products with rotations by the matrix exponential."""
-    t = np.eye(4)
+    """Independent FK: 4x4 products with rotations by the matrix exponential. Every joint's
+    moved frame (4, 4) and the tip (3,)."""
+    t, frames = np.eye(4), []
     for i in range(chain.n):
         step = np.eye(4)
         step[:3, :3] = np.asarray(chain.origin_rot[i]) @ expm(_skew(np.asarray(chain.axes[i])) * q[i])
         step[:3, 3] = np.asarray(chain.origin_xyz[i])
         t = t @ step
-    return (t @ np.r_[np.asarray(chain.tip_xyz), 1.0])[:3]
+        frames.append(t)
+    return np.stack(frames), (t @ np.r_[np.asarray(chain.tip_xyz), 1.0])[:3]
+
+
+def _rotated_chain(rng, n):
+    """Random offsets, oblique axes and fixed rotations (the presets' are axis-aligned)."""
+    rots = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n)])
+    rots *= np.sign(np.linalg.det(rots))[:, None, None]  # proper rotations
+    return sp.SpatialChain.create(rng.uniform(-0.3, 0.3, (n, 3)), rng.normal(size=(n, 3)),
+                                  np.ones(n), np.zeros((n, 3)), rng.uniform(-0.2, 0.2, 3),
+                                  origin_rot=rots)
 
 
 def test_validation_names_the_joint_or_link():
@@ -68,11 +79,15 @@ def test_validation_names_the_joint_or_link():
 
 
 def test_fk_matches_homogeneous_transforms(arm11):
-    q = np.random.default_rng(0).uniform(-np.pi, np.pi, arm11.n)
-    np.testing.assert_allclose(sp.forward_kinematics(arm11, q), _fk_homogeneous(arm11, q),
-                               atol=1e-12)
-    np.testing.assert_allclose(sp.tip_transform(arm11, q)[:3, 3], _fk_homogeneous(arm11, q),
-                               atol=1e-12)
+    rng = np.random.default_rng(0)
+    for chain in (arm11, _rotated_chain(rng, 7)):
+        q = rng.uniform(-np.pi, np.pi, chain.n)
+        frames, tip = _fk_homogeneous(chain, q)
+        rots, origins = sp.joint_frames(chain, q)
+        np.testing.assert_allclose(rots, frames[:, :3, :3], atol=1e-12)
+        np.testing.assert_allclose(origins, frames[:, :3, 3], atol=1e-12)
+        np.testing.assert_allclose(sp.forward_kinematics(chain, q), tip, atol=1e-12)
+        np.testing.assert_allclose(sp.tip_transform(chain, q)[:3, 3], tip, atol=1e-12)
 
 
 def test_planar_chain_reproduces_planar_eta_and_fk():

@@ -34,6 +34,7 @@ from scipy.optimize import minimize  # noqa: E402
 
 from coin_jax import SolvePath, Status, reaches_reference, spatial, time_call  # noqa: E402
 from coin_jax.cli import main as cli  # noqa: E402
+from coin_jax.cli.peers import SLSQP_FTOL  # noqa: E402
 from coin_jax.spatial.atlas import sample_targets  # noqa: E402
 from coin_jax.spatial.urdf import EXAMPLE_ROBOTS  # noqa: E402
 
@@ -64,7 +65,7 @@ def slsqp_best(chain, targets, starts_per_target, seed):
         for q0 in starts[t * starts_per_target:(t + 1) * starts_per_target]:
             r = minimize(lambda q: float(eta(chain, q)), q0, method="SLSQP", bounds=bounds,
                          jac=lambda q: np.asarray(grad(chain, q)), constraints=cons,
-                         options={"maxiter": 300, "ftol": 1e-15})
+                         options={"maxiter": 300, "ftol": SLSQP_FTOL})
             inside = np.all(r.x >= limits[:, 0] - FEASIBILITY_TOL) and \
                 np.all(r.x <= limits[:, 1] + FEASIBILITY_TOL)
             if r.success and inside and np.max(np.abs(np.asarray(fk(chain, r.x)) - target)) \

@@ -16,6 +16,7 @@ from scipy.optimize import minimize
 from coin_jax import spatial as sp
 from coin_jax import wrap_angle
 from coin_jax import SolverOptions, Status
+from coin_jax.cli.peers import SLSQP_FTOL
 
 ETA_TOL = 1e-7          # kg m: our optimum vs SLSQP's best
 Q_TOL = 1e-4            # rad: the optimal postures, wrapped
@@ -77,7 +78,7 @@ def slsqp_best(chain, target, starts):
     for q0 in starts:
         r = minimize(lambda q: float(eta(chain, q)), q0, jac=lambda q: np.asarray(eta_grad(chain, q)),
                      method="SLSQP", bounds=bounds, constraints=cons,
-                     options={"maxiter": 300, "ftol": 1e-15})
+                     options={"maxiter": 300, "ftol": SLSQP_FTOL})
         if r.success and np.max(np.abs(np.asarray(fk(chain, r.x)) - target)) <= FEASIBILITY_TOL \
                 and r.fun < best[0]:
             best = (float(r.fun), r.x)

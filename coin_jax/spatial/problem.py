@@ -28,9 +28,17 @@ def lateral_axis() -> TippingAxis:
     return TippingAxis(np.zeros(3), np.array([0.0, 0.0, 1.0]))
 
 
+def _cross_matrix(a):
+    """K with K v = a x v, (..., 3, 3) for a (..., 3)."""
+    zero = jnp.zeros_like(a[..., 0])
+    return jnp.stack([jnp.stack([zero, -a[..., 2], a[..., 1]], -1),
+                      jnp.stack([a[..., 2], zero, -a[..., 0]], -1),
+                      jnp.stack([-a[..., 1], a[..., 0], zero], -1)], -2)
+
+
 def axis_rotation(axis, angle):
     """Rodrigues: rotation by `angle` about the unit vector `axis`, (3, 3)."""
-    k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    k = _cross_matrix(axis)
     return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
 
 
@@ -44,14 +52,9 @@ def _rotate(rot, v):
 def _joint_terms(chain: SpatialChain):
     """(R0, R0 K, R0 K^2) per joint, (n, 3, 3) each: R0 the fixed rotation, K the axis's cross
     matrix, so that joint i turns by R0 axis_rotation(a, q) = R0 + sin q R0 K + (1 - cos q)
-    R0 K^2 (Rodrigues). They depend on the chain alone, so a loop computes them once."""
-    a = chain.axes
-    zero = jnp.zeros_like(a[:, 0])
-    k = jnp.stack([jnp.stack([zero, -a[:, 2], a[:, 1]], -1),
-                   jnp.stack([a[:, 2], zero, -a[:, 0]], -1),
-                   jnp.stack([-a[:, 1], a[:, 0], zero], -1)], -2)
-    r0_k = chain.origin_rot @ k
-    return chain.origin_rot, r0_k, r0_k @ k
+    R0 K^2 (Rodrigues). They depend on the chain alone, not on q."""
+    r0_k = chain.origin_rot @ _cross_matrix(chain.axes)
+    return chain.origin_rot, r0_k, r0_k @ _cross_matrix(chain.axes)
 
 
 def joint_frames(chain: SpatialChain, q):

@@ -53,8 +53,9 @@ def _joint_terms(chain: SpatialChain):
     """(R0, R0 K, R0 K^2) per joint, (n, 3, 3) each: R0 the fixed rotation, K the axis's cross
     matrix, so that joint i turns by R0 axis_rotation(a, q) = R0 + sin q R0 K + (1 - cos q)
     R0 K^2 (Rodrigues). They depend on the chain alone, not on q."""
-    r0_k = chain.origin_rot @ _cross_matrix(chain.axes)
-    return chain.origin_rot, r0_k, r0_k @ _cross_matrix(chain.axes)
+    k = _cross_matrix(chain.axes)
+    r0_k = chain.origin_rot @ k
+    return chain.origin_rot, r0_k, r0_k @ k
 
 
 def joint_frames(chain: SpatialChain, q):

@@ -191,11 +191,12 @@ def stage_figures(table, targets, options, repeats):
     lanes = (jnp.repeat(tg, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3))
 
     def solve(kernel):
-        return jax.jit(lambda *a: solve_batch(kernel, *a, newton.FIRST_PASS, block=newton.BLOCK,
+        return jax.jit(lambda *a: solve_batch(kernel, *a, newton.FIRST_PASS, block=block,
                                               tail_step=newton.TAIL_STEP))
-    init = jax.jit(lambda *a: map_blocks(kern.init, a, newton.BLOCK))
+    block = newton.lane_block(t * c)
+    init = jax.jit(lambda *a: map_blocks(kern.init, a, block))
     state = init(*lanes)
-    finish = jax.jit(lambda *a: map_blocks(kern.finish, a, newton.BLOCK))
+    finish = jax.jit(lambda *a: map_blocks(kern.finish, a, block))
     flat = solve(kern)(*lanes)
     select = jax.jit(lambda s: best_candidate(jax.tree_util.tree_map(
         lambda x: x.reshape(t, c, *x.shape[1:]), s)))

@@ -78,6 +78,7 @@ Panda's joint 6).
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import jax
@@ -109,11 +110,12 @@ MARGIN = SolverOptions.margin  # default: starts move at least min(MARGIN, (hi -
 # spatial11, 16,000 COIN lanes (median 8, max 30 iterations): 6/64/3 took 0.42x the time of one
 # vmap over all lanes, 10/256/to the cap 0.73x (bench/spatial_newton.py, docs/benchmarks.md)
 FIRST_PASS = 6   # iterations every lane gets before the unfinished ones are compacted
-BLOCK = 64       # lanes per vmapped block of `newton_solve_batch`
+BLOCK = 64       # lanes per vmapped block of `newton_solve_batch` (`lane_block`) ...
+WIDE_BLOCK = 512  # ... and for large batches on more than one core
 TAIL_STEP = 3    # ... and iterations per compacted round of the unfinished lanes
-# lanes gathered per round of the inertia correction (`_inertia_lanes`): gathering 16 took
-# 6-8 % off spatial11's coin_solve (Xeon VM); rounds, one copy of the correction compiled,
-# took about 3 s off each solver program's compile (AMD EPYC VM)
+# lanes gathered per round of the inertia correction (`_inertia_lanes`), at least an eighth
+# of a block: gathering 16 of 64 took 6-8 % off spatial11's coin_solve (Xeon VM); rounds, one
+# copy of the correction compiled, took about 3 s off each solver program's compile (AMD VM)
 SHIFT_GATHER = 16
 _LAGUERRE_ITERATIONS = 64     # cap of the smallest-eigenvalue iteration: 3-7 on random reduced
                               # Hessians, about 15 where a barrier term makes the spread 1e6
@@ -419,20 +421,22 @@ _inertia = jax.custom_batching.custom_vmap(_inertia_one)
 @_inertia.def_vmap
 def _inertia_lanes(axis_size, in_batched, m_zz, l0, pd, base):
     """`_inertia` over lanes (its vmap rule): the correction only for the lanes that need
-    it, SHIFT_GATHER at a time (gathered, corrected, scattered back, until none is left).
+    it, max(SHIFT_GATHER, an eighth of the lanes) at a time (gathered, corrected, scattered
+    back, until none is left).
     The plain vmap of `rarely` computes it for every lane of a block where any lane needs
     it: 24 % of spatial11's COIN lane-iterations need it, about half the lanes in each of
     the first three iterations, a few per block after the fifth. Each lane's result is the
     same function of its inputs (equal to round-off). One copy of the correction is
-    compiled: a batch of at most SHIFT_GATHER lanes takes the plain vmap."""
+    compiled: a batch of at most that many lanes takes the plain vmap."""
     m_zz, l0, pd, base = (x if batched else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))
                           for x, batched in zip((m_zz, l0, pd, base), in_batched))
-    if axis_size <= SHIFT_GATHER:
+    gather = max(SHIFT_GATHER, axis_size // 8)
+    if axis_size <= gather:
         return jax.vmap(_inertia_one)(m_zz, l0, pd, base), (True, True)
 
     def gather_round(carry):
         need, shift, factor = carry
-        idx = first_true(need, SHIFT_GATHER, axis_size)
+        idx = first_true(need, gather, axis_size)
         s, l = jax.vmap(_shifted)(m_zz.at[idx].get(mode="clip"), base.at[idx].get(mode="clip"))
         return (need.at[idx].set(False, mode="drop"), shift.at[idx].set(s, mode="drop"),
                 factor.at[idx].set(l, mode="drop"))
@@ -660,13 +664,27 @@ def newton_solve(chain: SpatialChain, target, q0, lam0, options: SolverOptions =
     return kernel(chain, options, axis, floor).solve(target, q0, lam0)
 
 
+def lane_block(lanes: int) -> int:
+    """Lanes per vmapped block of a batch of `lanes` (`newton_solve_batch`): from 4
+    WIDE_BLOCK lanes up, on a machine with more than one core, WIDE_BLOCK, so that XLA:CPU
+    runs the step's larger kernels on both cores. spatial11's coin_solve at 2,000 targets
+    (2-core AMD EPYC VM, docs/benchmarks.md) took 0.80x the time of 64-lane blocks with the
+    other core idle (CPU/wall 1.64 against 1.09), but 1.2x with another process keeping it
+    busy and 1.1x pinned to one core; and since a block runs to its slowest lane, at 100
+    targets (600 lanes) 512-lane blocks took 1.45x."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return WIDE_BLOCK if lanes >= 4 * WIDE_BLOCK and (cores or 1) > 1 else BLOCK
+
+
 def newton_solve_batch(chain: SpatialChain, targets, q0, lam0,
                        options: SolverOptions = SolverOptions(), axis: TippingAxis | None = None,
-                       first_pass: int = FIRST_PASS, block: int = BLOCK,
+                       first_pass: int = FIRST_PASS, block: int | None = None,
                        tail_step: int | None = TAIL_STEP, floor=None) -> Solution:
     """`vmap(newton_solve)` over tasks (B, 3), starts (B, n) and (B, 3), with the same
     per-task results, but without running every lane to the slowest one
-    (`core.batching.solve_batch`: a capped first pass, then only the unfinished lanes)."""
+    (`core.batching.solve_batch`: a capped first pass, then only the unfinished lanes, in
+    blocks of `block` lanes; None: `lane_block(B)`)."""
+    block = lane_block(targets.shape[0]) if block is None else block
     return solve_batch(kernel(chain, options, axis, floor), targets, q0, lam0, first_pass,
                        block=block, tail_step=tail_step)
 

@@ -419,3 +419,38 @@ def test_multistart_is_the_best_of_its_seeds_each_solved_alone():
         assert status == (Status.CONVERGED if ok.any() else seeds.status[0])
         if ok.any():
             assert abs(eta - seeds.eta[ok].min()) <= ETA_TOL * scale
+
+
+@pytest.mark.slow  # about 25 s: two solver programs for 2,304 lanes
+def test_wide_blocks_give_the_plain_vmaps_answers():
+    """Large batches run in WIDE_BLOCK-lane blocks (`lane_block`, on more than one core),
+    gathering an eighth of a block per round of the inertia correction: every lane's answer
+    is still that of `newton_solve` under a plain vmap (random starts, so that many lanes need
+    the correction and some run to the cap; a lane count that leaves the last block short).
+    Equal to round-off: the same lanes converge, in as many iterations, to the same optimum;
+    a lane that presses into its limits to the cap may end as max_iter in one and singular
+    in the other (3 of these 2,304 lanes, with 64-lane blocks as with 512)."""
+    rng = np.random.default_rng(11)
+    chain = random_chain(rng, 5, limits=True, loads=True)
+    lanes = 4 * snewton.WIDE_BLOCK + 256
+    lim = np.where(np.isfinite(chain.joint_limits), chain.joint_limits, [-np.pi, np.pi])
+    q_true = rng.uniform(lim[:, 0] * 0.9, lim[:, 1] * 0.9, (lanes, 5))
+    targets = jax.vmap(sp.forward_kinematics, (None, 0))(chain, jnp.asarray(q_true))
+    q0 = jnp.asarray(rng.uniform(lim[:, 0], lim[:, 1], (lanes, 5)))
+    lam0 = jax.vmap(sp.multiplier_estimate, (None, 0))(chain, q0)
+    wide = as_np(jax.jit(lambda t, q, l: snewton.newton_solve_batch(
+        chain, t, q, l, block=snewton.WIDE_BLOCK))(targets, q0, lam0))
+    plain = as_np(jax.jit(jax.vmap(lambda t, q, l: sp.newton_solve(chain, t, q, l)))(
+        targets, q0, lam0))
+    ok = plain.status == Status.CONVERGED
+    assert ok.mean() > 0.5
+    assert (plain.iterations == SolverOptions().max_iter).any()  # the tail runs
+    np.testing.assert_array_equal(wide.status == Status.CONVERGED, ok)
+    differ = wide.status != plain.status
+    assert differ.mean() <= 0.005
+    assert set(wide.status[differ]) | set(plain.status[differ]) <= {Status.MAX_ITER,
+                                                                     Status.SINGULAR}
+    np.testing.assert_array_equal(wide.iterations[ok], plain.iterations[ok])
+    scale = float(sp.moment_scale(chain)[0])
+    np.testing.assert_allclose(wide.eta[ok], plain.eta[ok], rtol=0, atol=ETA_TOL * scale)
+    np.testing.assert_allclose(wrap_angle(wide.q[ok] - plain.q[ok]), 0.0, atol=Q_TOL)

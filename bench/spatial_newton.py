@@ -190,10 +190,11 @@ def stage_figures(table, targets, options, repeats):
     t, c, n = q0.shape
     lanes = (jnp.repeat(tg, c, 0), q0.reshape(t * c, n), lam0.reshape(t * c, 3))
 
+    block = newton.lane_block(t * c)
+
     def solve(kernel):
         return jax.jit(lambda *a: solve_batch(kernel, *a, newton.FIRST_PASS, block=block,
                                               tail_step=newton.TAIL_STEP))
-    block = newton.lane_block(t * c)
     init = jax.jit(lambda *a: map_blocks(kern.init, a, block))
     state = init(*lanes)
     finish = jax.jit(lambda *a: map_blocks(kern.finish, a, block))

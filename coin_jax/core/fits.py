@@ -75,15 +75,21 @@ def fit_segments(radii, sigma, segments, degree) -> PolyFit:
 
 def find_jumps(sigma, window: int = 6) -> list[int]:
     """Samples k where sigma jumps between k-1 and k: some component moves JUMP_RATIO times
-    more than its median move over the neighbouring samples (the optimum changed family)."""
-    diffs = np.abs(np.diff(sigma, axis=0))
-    jumps = []
-    for k in range(len(diffs)):
-        near = np.concatenate([diffs[max(0, k - window):k], diffs[k + 1:k + 1 + window]])
-        local = np.median(near, axis=0) if len(near) else np.zeros(sigma.shape[1])
-        if np.any(diffs[k] > JUMP_RATIO * local + JUMP_FLOOR):
-            jumps.append(k + 1)
-    return jumps
+    more than its median move over the neighbouring samples (the optimum changed family):
+    the `window` moves before and after, fewer at the ends, a NaN among them no median."""
+    diffs = np.abs(np.diff(sigma, axis=0))  # (K, d)
+    k = np.arange(len(diffs))
+    # the neighbours of move k, as rows of diffs padded with `window` rows of inf each side
+    offsets = np.r_[0:window, window + 1:2 * window + 1]
+    pad = np.full((window, diffs.shape[1]), np.inf)
+    near = np.concatenate([pad, diffs, pad])[k[:, None] + offsets]  # (K, 2 window, d)
+    count = np.minimum(k, window) + np.minimum(len(diffs) - 1 - k, window)
+    ordered = np.sort(near, axis=1)  # the padding's inf last (a NaN after it)
+    middle = lambda i: np.take_along_axis(ordered, i[:, None, None], 1)[:, 0]  # noqa: E731
+    local = (middle((count - 1) // 2) + middle(count // 2)) / 2  # np.median's middle two
+    local = np.where(count[:, None] > 0, local, 0.0)
+    local = np.where(np.isnan(near).any(1), np.nan, local)
+    return (k[np.any(diffs > JUMP_RATIO * local + JUMP_FLOOR, axis=1)] + 1).tolist()
 
 
 def fit_piecewise(radii, sigma, degree) -> tuple[PolyFit, list[int]]:

@@ -383,10 +383,11 @@ def _spatial11(config: BenchConfig, log, devices=None) -> dict:
 
     import jax
 
-    from ..core.selection import reaches_reference
+    from ..core.selection import REFERENCE_TOL, reaches_reference
     from ..core.timing import time_call
     from ..spatial import (coin_solve, coin_solve_sharded, multistart_solve, spatial_presets,
                            sphere_directions, train, trefoil)
+    from ..spatial.tracking import KEY_STRIDE, track
     solve = coin_solve if devices is None else functools.partial(coin_solve_sharded,
                                                                  devices=devices)
     directions = sphere_directions(*config.spatial_grid)
@@ -401,10 +402,20 @@ def _spatial11(config: BenchConfig, log, devices=None) -> dict:
     reference = multistart_solve(table.arm, targets[graded], n_seeds=config.spatial_seeds,
                                  seed=1)
     ok = reaches_reference(jax.tree_util.tree_map(lambda x: np.asarray(x)[graded], sol), reference)
+    # keyed tracking (one device): COIN at every KEY_STRIDE-th waypoint, Newton from the keys
+    log(f"spatial11: keyed tracking, stride {KEY_STRIDE} ...")
+    _, keyed_s = time_call(lambda t: track(table, t, "keyed").solution, targets,
+                           repeats=config.repeats)
+    keyed = track(table, targets, "keyed").solution
+    keyed_ok = reaches_reference(jax.tree_util.tree_map(lambda x: x[graded], keyed), reference)
     return {"coin_us_per_task": run_s / len(targets) * 1e6, "global_rate": float(ok.mean()),
             "tasks": len(targets), "graded_tasks": len(graded), "compile_s": compile_s,
             "rays": len(table.directions), "devices": 1 if devices is None else len(devices),
-            "reference": f"{config.spatial_seeds}-seed spatial multistart"}
+            "reference": f"{config.spatial_seeds}-seed spatial multistart",
+            "keyed": {"stride": KEY_STRIDE, "ms": keyed_s * 1e3,
+                      "global_rate": float(keyed_ok.mean()),
+                      "reaches_coin_share": float(np.mean(
+                          (keyed.status == 0) & (keyed.eta <= np.asarray(sol.eta) + REFERENCE_TOL)))}}
 
 
 def _fmt(x, spec):
@@ -467,6 +478,11 @@ def format_table(result: dict) -> str:
     rows.append(("spatial 11-joint, trefoil batch", f"{sp11['coin_us_per_task']:.1f} us/task, rate "
                  f"{sp11['global_rate']:.3f} ({sp11['graded_tasks']} graded)", "<= 20 us",
                  _met(sp11["coin_us_per_task"], 20.0)))
+    keyed = sp11["keyed"]
+    rows.append((f"spatial 11-joint, trefoil tracked, keyed (stride {keyed['stride']})",
+                 f"{keyed['ms']:.1f} ms for {sp11['tasks']} waypoints, rate "
+                 f"{keyed['global_rate']:.3f}; coin's eta at {keyed['reaches_coin_share']:.3f}",
+                 "<= 100 ms", _met(keyed["ms"], 100.0)))
     load = result.get("load_average_1min", {})
     rows.append(("load average (1 min) at start / end", f"{_fmt(load.get('start'), '.2f')} / "
                  f"{_fmt(load.get('end'), '.2f')} on {result['machine']['cores']} cores", "", ""))

@@ -26,7 +26,11 @@ def add_parser(subparsers) -> None:
     t.add_argument("--table", help="TABLE.npz from `coin-jax train` (skips training)")
     t.add_argument("--trajectory", default="knot",
                    help="knot (trefoil), circle, line, or FILE.csv with header px,py,pz")
-    t.add_argument("--mode", choices=("coin", "continuation"), default="coin")
+    t.add_argument("--mode", choices=("coin", "keyed", "continuation"), default="coin",
+                   help="coin: every waypoint by COIN; keyed: every --stride-th by COIN, those "
+                        "between from their keys' optima; continuation: each from the last")
+    t.add_argument("--stride", type=positive_int,
+                   help="keyed mode: waypoints per key (default 8)")
     t.add_argument("--points", type=positive_int, default=500,
                    help="waypoints of a built-in trajectory (default 500)")
     t.add_argument("--distance", type=finite_float, help="trajectory middle ahead of the COIN centre, m "
@@ -80,10 +84,13 @@ def run(args) -> None:
     from ..core.solution import Status
     from ..plotting import animate_spatial_tracking, plot_spatial_tracking
     from ..spatial import SpatialChain, multistart_solve
-    from ..spatial.tracking import summary, track
+    from ..spatial.tracking import KEY_STRIDE, summary, track
 
     if not args.arm and not args.table:
         raise ValueError("--arm or --table is required")
+    if args.stride is not None and args.mode != "keyed":
+        raise ValueError(f"--stride: only for --mode keyed (not {args.mode})")
+    stride = KEY_STRIDE if args.stride is None else args.stride
     out = output_dir(args.out)
     chain = resolve_arm(args.arm, args.tip, args.base) if args.arm else None
     if chain is not None and not isinstance(chain, SpatialChain):
@@ -101,14 +108,15 @@ def run(args) -> None:
     points = _points(args, table.centre, reach)
     out.mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    result = jax.block_until_ready(track(table, points, args.mode))
+    result = jax.block_until_ready(track(table, points, args.mode, stride=stride))
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    result = jax.block_until_ready(track(table, points, args.mode))
+    result = jax.block_until_ready(track(table, points, args.mode, stride=stride))
     run_s = time.perf_counter() - t0
     training = {"table": args.table} if args.table else {"samples": args.samples,
                                                          "seeds": args.seeds}
-    report = {"arm": chain.name, "mode": args.mode, **summary(result),
+    report = {"arm": chain.name, "mode": args.mode,
+              **({"stride": stride} if args.mode == "keyed" else {}), **summary(result),
               "compile_and_run_s": first, "run_s": run_s,
               "us_per_point": 1e6 * run_s / len(points),
               "training": {**training, "jumps": int(np.sum(table.jumps))}}

@@ -25,6 +25,19 @@ def best_candidate(solutions: Solution) -> Solution:
     return jax.vmap(best_of)(solutions)
 
 
+def second_best(solutions: Solution, tol: float = REFERENCE_TOL):
+    """The lowest-eta converged minimum among the leading-axis candidates of one task whose
+    eta is above the best's (`best_of`) by more than tol kg m: the best of another family of
+    optima. Returns (solution, found); where none is, `best_of`'s."""
+    ok = solutions.status == Status.CONVERGED
+    best = jnp.min(jnp.where(ok, solutions.eta, jnp.inf))
+    other = ok & (solutions.eta > best + tol)
+    i = jnp.argmin(jnp.where(other, solutions.eta, jnp.inf))
+    found = jnp.any(other)
+    return jax.tree_util.tree_map(lambda x, b: jnp.where(found, x[i], b), solutions,
+                                  best_of(solutions)), found
+
+
 def reaches_reference(solution: Solution, reference: Solution, tol: float = REFERENCE_TOL,
                       where=None):
     """Per task: converged, and eta no worse than the reference's by more than tol (kg m).

@@ -55,7 +55,7 @@ import jax.numpy as jnp
 from ..core.batching import chunked, map_blocks
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
 from ..core.fits import evaluate_fit
-from ..core.selection import best_candidate
+from ..core.selection import best_candidate, second_best
 from ..core.solution import Solution, SolverOptions
 from .atlas import improve_by_hops, neighbour_starts
 from .chain import SpatialChain
@@ -137,6 +137,22 @@ def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
     (`best_candidate`)."""
     return best_candidate(coin_lanes(chain, data, centre, targets, options, axis, n_candidates,
                                      over_the_top, n_neighbours, floor))
+
+
+@jax.jit(static_argnames=("options",))
+def _coin_minima(chain, data: WarmStartData, centre, targets, options, axis, floor):
+    lanes = coin_lanes(chain, data, centre, targets, options, axis, floor=floor)
+    return best_candidate(lanes), *jax.vmap(second_best)(lanes)
+
+
+def coin_minima(table: SpatialTable, targets, options: SolverOptions = SolverOptions(),
+                axis: TippingAxis | None = None):
+    """The default method's answer per target (T, 3), as `coin_solve`'s, and the best of its
+    candidates' minima of another eta (a second family of optima, `selection.second_best`):
+    (best, second, found (T,)), NumPy. Keyed tracking starts from both."""
+    data, _, _, axis, floor = coin_arguments(table, "coin", DEFAULT_CANDIDATES, axis, True, None)
+    return chunked(lambda t: _coin_minima(table.arm, data, table.centre, t, options, axis, floor),
+                   check_targets(targets), CHUNK)
 
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",

@@ -1,8 +1,17 @@
 """Vectorised trajectory tracking with spatial COIN (paper Fig 5, Fig 7).
 
-Two modes, each one jitted call per trajectory:
+Three modes:
   coin: every waypoint is an independent task of `coin_solve` (the nearest training
       rays' postures turned by yaw + pitch onto it), all in one vmapped batch.
+  keyed: every `stride`-th waypoint and the last (the keys) by COIN, keeping each key's best
+      minimum and its best one of another eta (`coin.coin_minima`); then every waypoint
+      between two keys by Newton from those (two to four lanes; the lowest-eta converged
+      minimum wins), a waypoint where none converges by `coin_solve`. Families of optima
+      continue between neighbouring waypoints, so the keys' minima start in the right basins,
+      a few iterations away. It assumes that the global optimum between two keys belongs to a
+      family that is the best or second best at one of them: on `coin-jax track`'s default
+      spatial11 knot, a family second at both keys is the best at four waypoints between
+      them, which the keys' best minima alone missed (docs/spatial.md).
   continuation: the first waypoint by COIN, then a `lax.scan` warm-starts every waypoint from
       the previous solution (a local tracker: it follows one branch even where the global
       optimum switches to another).
@@ -20,14 +29,18 @@ import numpy as np
 
 from ..core.angles import wrap_angle
 from ..core.fits import find_jumps
-from ..core.selection import best_of
+from ..core.selection import best_candidate, best_of
 from ..core.solution import Solution, SolverOptions, Status
-from .coin import coin_solve, warm_starts
+from .atlas import solve_from
+from .coin import coin_minima, coin_solve, warm_starts
 from .newton import check_targets, floor_array, newton_solve
 from .problem import lateral_axis
 from .training import SpatialTable
 
-MODES = ("coin", "continuation")
+MODES = ("coin", "keyed", "continuation")
+KEY_STRIDE = 8  # waypoints per key in keyed mode (docs/spatial.md: 4 to 32 measured)
+BETWEEN_CHUNK = 512  # waypoint lanes per call between the keys: the default knot's 1,352 in
+                     # calls of 512 took 0.82x the time of one call padded to 2,048 lanes
 
 
 def trefoil(n_points: int, centre, distance: float, size: float):
@@ -75,18 +88,65 @@ def _continuation(chain, fit, centre, points, options, axis, floor):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, rest)
 
 
+def key_points(n_points: int, stride: int) -> np.ndarray:
+    """The keys of keyed mode: every `stride`-th of n_points waypoints and the last one."""
+    if stride < 1:
+        raise ValueError(f"stride: expected >= 1, got {stride}")
+    return np.union1d(np.arange(0, n_points, stride), [n_points - 1])
+
+
+def _keyed(table: SpatialTable, points, options, axis, stride: int) -> Solution:
+    """Keyed mode (module doc): NumPy results for every waypoint."""
+    keys = key_points(len(points), stride)
+    best, second, found = coin_minima(table, points[keys], options, axis)
+    sol = Solution(*(np.empty((len(points), *x.shape[1:]), x.dtype) for x in best))
+    for field, x in zip(sol, best):
+        field[keys] = x
+    between = np.setdiff1d(np.arange(len(points)), keys)
+    if not between.size:
+        return sol
+    after = np.searchsorted(keys, between)  # keys[after - 1] < waypoint < keys[after]
+    # the lanes: (waypoint, start) for both keys' best minima and the second ones they have
+    slot_key = np.stack([after - 1, after, after - 1, after], 1)  # (B, 4)
+    used = np.concatenate([np.ones((len(between), 2), bool), found[slot_key[:, 2:]]], 1)
+    task, slot = np.nonzero(used)
+    key, second_slot = slot_key[task, slot], slot >= 2
+    q0 = np.where(second_slot[:, None], second.q[key], best.q[key])
+    lam0 = np.where(second_slot[:, None], second.lam[key], best.lam[key])
+    lanes = solve_from(table.arm, points[between[task]], q0[:, None], lam0[:, None], options,
+                       axis, BETWEEN_CHUNK, table.floor)
+    # back to (B, 4) candidates; an unused slot is never chosen (`best_of`: slot 0 is used)
+    grid = Solution(*(np.zeros((len(between), 4, *f.shape[1:]), f.dtype) for f in lanes))
+    for g, f in zip(grid, lanes):
+        g[task, slot] = f
+    grid.status[~used] = Status.MAX_ITER
+    mid = Solution(*(np.asarray(x) for x in best_candidate(grid)))
+    for field, x in zip(sol, mid):
+        field[between] = x
+    failed = between[mid.status != Status.CONVERGED]
+    if failed.size:  # no key's start converged there: COIN's own starts
+        for field, x in zip(sol, coin_solve(table, points[failed], options=options, axis=axis)):
+            field[failed] = x
+    return sol
+
+
 def track(table: SpatialTable, points, mode: str = "coin",
-          options: SolverOptions = SolverOptions(), axis=None) -> Track:
-    """Solve every waypoint (P, 3) of a trajectory; see the module doc for the modes. Above
-    the table's floor where it has one (`SpatialTable.floor`)."""
+          options: SolverOptions = SolverOptions(), axis=None, stride: int = KEY_STRIDE
+          ) -> Track:
+    """Solve every waypoint (P, 3) of a trajectory; see the module doc for the modes
+    (`stride`: waypoints per key in keyed mode). Above the table's floor where it has one
+    (`SpatialTable.floor`)."""
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
     points = check_targets(points)
     axis = lateral_axis() if axis is None else axis
-    # coin mode is coin_solve itself: one compilation serves both
-    sol = coin_solve(table, points, options=options, axis=axis) if mode == "coin" else \
-        _continuation(table.arm, table.device, jnp.asarray(table.centre), points, options, axis,
-                      floor_array(table.floor))
+    if mode == "keyed":
+        sol = _keyed(table, points, options, axis, stride)
+    elif mode == "coin":  # coin_solve itself: one compilation serves both
+        sol = coin_solve(table, points, options=options, axis=axis)
+    else:
+        sol = _continuation(table.arm, table.device, jnp.asarray(table.centre), points, options,
+                            axis, floor_array(table.floor))
     sol = Solution(*(np.asarray(x) for x in sol))
     q = np.cumsum(np.concatenate([sol.q[:1], np.asarray(wrap_angle(np.diff(sol.q, axis=0)))]), 0)
     jumps = np.zeros(len(points), bool)

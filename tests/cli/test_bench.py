@@ -72,9 +72,11 @@ def test_bench_figures_are_complete_and_graded(tmp_path):
     assert {"samples", "seeds", "seconds", "first_call_seconds"} <= result["training"].keys()
     spatial = result["spatial11"]
     assert spatial["coin_us_per_task"] > 0 and 0.0 <= spatial["global_rate"] <= 1.0
+    assert spatial["keyed"]["ms"] > 0 and 0.0 <= spatial["keyed"]["global_rate"] <= 1.0
+    assert 0.0 <= spatial["keyed"]["reaches_coin_share"] <= 1.0
     table = format_table(result)
     for row in ("one jitted task", "synchronous CPU dispatch", "compile", "slsqp_warm", "float32",
-                "load average"):
+                "keyed", "load average"):
         assert row in table
 
 

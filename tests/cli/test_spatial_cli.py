@@ -187,11 +187,14 @@ def test_track_with_table_writes_csv_and_animation(work, table, monkeypatch, cap
     if not gif:  # the PNG strip when no GIF writer is available
         monkeypatch.setattr(animation.PillowWriter, "isAvailable", classmethod(lambda c: False))
     out = work / f"track_{gif}"
+    keyed = [] if gif else ["--mode", "keyed", "--stride", 2]  # keys 0, 2, 3; waypoint 1 between
     code, stdout, _ = run(["track", "--table", table, "--trajectory", "circle", "--points", 4,
-                           "--check", 2, "--out", out], capsys)
+                           "--check", 2, *keyed, "--out", out], capsys)
     assert code == 0
     report = json.loads(stdout)
     assert report["points"] == 4 and report["checked_points"] == 2
+    assert report["mode"] == ("coin" if gif else "keyed") and report.get("stride") == (None if gif else 2)
+    assert report["converged"] == 4 and report["global_rate"] == 1.0
     rows = list(csv.DictReader((out / "track.csv").open()))
     assert list(rows[0])[:4] == ["index", "px", "py", "pz"] and len(rows) == 4
     assert [int(r["index"]) for r in rows] == [0, 1, 2, 3]
@@ -298,6 +301,7 @@ BAD_ROW = "px,py,pz\n0.8,0.5,0.3\n0.5,abc,0.1\n"
     (["track", "--table", "{table}", "--trajectory", "{work}/knott.csv"],
      "--trajectory", None),
     (["track", "--arm", "planar4"], "track needs a spatial arm", None),
+    (["track", "--table", "{table}", "--stride", "4"], "--stride: only for --mode keyed", None),
 ])
 def test_errors_are_one_line_exit_2_no_output(work, table, tasks, urdf_file, bad_tables, capsys,
                                               argv, fragment, names):

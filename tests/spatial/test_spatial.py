@@ -193,6 +193,30 @@ def test_coin_matches_multistart_and_reports_failures(arm11, table11):
     assert np.all(reaches_reference(ours, ref, REFERENCE_TOL))
 
 
+def test_key_points_are_every_stride_th_waypoint_and_the_last():
+    np.testing.assert_array_equal(tracking.key_points(10, 4), [0, 4, 8, 9])
+    np.testing.assert_array_equal(tracking.key_points(9, 4), [0, 4, 8])
+    np.testing.assert_array_equal(tracking.key_points(3, 8), [0, 2])
+    np.testing.assert_array_equal(tracking.key_points(1, 8), [0])
+    np.testing.assert_array_equal(tracking.key_points(4, 1), [0, 1, 2, 3])
+    with pytest.raises(ValueError, match="stride"):
+        tracking.key_points(4, 0)
+
+
+def test_keyed_tracking_reaches_coin_at_every_waypoint(table11):
+    """Keys are coin_solve's own answers; the waypoints between them, solved from the keys'
+    optima, reach coin mode's eta (the per-waypoint global COIN) and satisfy the constraint."""
+    points = tracking.line(N_TARGETS, table11.centre, 1.4, 0.3)
+    keyed = tracking.track(table11, points, mode="keyed", stride=3).solution
+    coin = tracking.track(table11, points, mode="coin").solution
+    assert np.all(coin.status == Status.CONVERGED) and np.all(keyed.status == Status.CONVERGED)
+    assert np.all(keyed.eta <= coin.eta + REFERENCE_TOL), keyed.eta - coin.eta
+    keys = tracking.key_points(N_TARGETS, 3)
+    np.testing.assert_array_equal(keyed.q[keys], np.asarray(sp.coin_solve(table11, points[keys]).q))
+    tips = jax.vmap(sp.forward_kinematics, (None, 0))(table11.arm, jnp.asarray(keyed.q))
+    np.testing.assert_allclose(tips, points, atol=1e-9)
+
+
 @pytest.mark.slow
 def test_tracking_modes_satisfy_the_constraints(arm11, table11):
     points = tracking.trefoil(N_TARGETS, table11.centre, 1.4, 0.12)
@@ -203,3 +227,14 @@ def test_tracking_modes_satisfy_the_constraints(arm11, table11):
         np.testing.assert_allclose(tips, points, atol=1e-9)
     with pytest.raises(ValueError, match="mode"):
         tracking.track(table11, points, mode="bogus")
+
+
+@pytest.mark.slow
+def test_keyed_tracking_solves_a_waypoint_its_keys_fail_by_coin(table11):
+    """A waypoint between keys that Newton from the keys cannot solve (here: not finite) goes
+    to coin_solve, whose status it gets; its neighbours are unaffected."""
+    points = tracking.line(N_TARGETS, table11.centre, 1.4, 0.3)
+    points[4] = np.nan
+    sol = tracking.track(table11, points, mode="keyed", stride=3).solution
+    assert sol.status[4] == Status.NONFINITE
+    assert np.all(np.delete(sol.status, 4) == Status.CONVERGED)

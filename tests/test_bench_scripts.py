@@ -29,3 +29,22 @@ def test_paired_ab_against_head_finds_the_same_answers(planar4_table, tmp_path):
     bad = subprocess.run(script + ["no-such-ref", "--kind", "planar", "--table", str(table)],
                          capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "REF: git archive 'no-such-ref' failed" in bad.stderr
+
+
+@pytest.mark.slow
+def test_keyed_tracking_script_grades_every_mode_against_coin(tmp_path):
+    """bench/keyed_tracking.py runs on a small table and prints one row per mode and stride,
+    coin mode graded against itself (nothing above or below its own eta)."""
+    from coin_jax import spatial
+    table = spatial.train(spatial.spatial_presets()["turntable4"], n_samples=8, n_seeds=8,
+                          directions=spatial.sphere_directions(3, 4))
+    table.save(tmp_path / "t4.npz")
+    run = subprocess.run([sys.executable, str(REPO / "bench" / "keyed_tracking.py"), "--table",
+                          str(tmp_path / "t4.npz"), "--points", "24", "--strides", "4,8",
+                          "--repeats", "1"], capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr
+    rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in run.stdout.splitlines()
+            if line.startswith("| ") and not line.startswith("| mode")}
+    assert set(rows) == {"coin", "continuation", "keyed, stride 4", "keyed, stride 8"}
+    assert [int(x) for x in rows["coin"][2:4]] == [0, 0]
+    assert all(float(r[0]) > 0 for r in rows.values())

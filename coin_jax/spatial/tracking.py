@@ -21,6 +21,7 @@ the tracked optimum changed branch.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -41,6 +42,10 @@ MODES = ("coin", "keyed", "continuation")
 KEY_STRIDE = 8  # waypoints per key in keyed mode (docs/spatial.md: 4 to 32 measured)
 BETWEEN_CHUNK = 512  # waypoint lanes per call between the keys: the default knot's 1,352 in
                      # calls of 512 took 0.82x the time of one call padded to 2,048 lanes
+# iterations of a lane between the keys in its first call: from a neighbour's minimum most
+# lanes converge in 3-5, while 1-2 % run to the cap of 30 and keep a compacted tail going for
+# every block; those few go on in a second call (from their starts: the same answers)
+BETWEEN_MAX_ITER = 12
 
 
 def trefoil(n_points: int, centre, distance: float, size: float):
@@ -95,6 +100,9 @@ def key_points(n_points: int, stride: int) -> np.ndarray:
     return np.union1d(np.arange(0, n_points, stride), [n_points - 1])
 
 
+_best_candidate = jax.jit(best_candidate)
+
+
 def _keyed(table: SpatialTable, points, options, axis, stride: int) -> Solution:
     """Keyed mode (module doc): NumPy results for every waypoint."""
     keys = key_points(len(points), stride)
@@ -113,14 +121,22 @@ def _keyed(table: SpatialTable, points, options, axis, stride: int) -> Solution:
     key, second_slot = slot_key[task, slot], slot >= 2
     q0 = np.where(second_slot[:, None], second.q[key], best.q[key])
     lam0 = np.where(second_slot[:, None], second.lam[key], best.lam[key])
-    lanes = solve_from(table.arm, points[between[task]], q0[:, None], lam0[:, None], options,
+    capped = dataclasses.replace(options, max_iter=min(options.max_iter, BETWEEN_MAX_ITER))
+    lanes = solve_from(table.arm, points[between[task]], q0[:, None], lam0[:, None], capped,
                        axis, BETWEEN_CHUNK, table.floor)
+    again = np.flatnonzero((lanes.status == Status.MAX_ITER)
+                           & (lanes.iterations >= capped.max_iter))
+    if again.size and capped.max_iter < options.max_iter:
+        for field, x in zip(lanes, solve_from(table.arm, points[between[task[again]]],
+                                              q0[again, None], lam0[again, None], options, axis,
+                                              BETWEEN_CHUNK, table.floor)):
+            field[again] = x
     # back to (B, 4) candidates; an unused slot is never chosen (`best_of`: slot 0 is used)
     grid = Solution(*(np.zeros((len(between), 4, *f.shape[1:]), f.dtype) for f in lanes))
     for g, f in zip(grid, lanes):
         g[task, slot] = f
     grid.status[~used] = Status.MAX_ITER
-    mid = Solution(*(np.asarray(x) for x in best_candidate(grid)))
+    mid = Solution(*(np.asarray(x) for x in _best_candidate(grid)))
     for field, x in zip(sol, mid):
         field[between] = x
     failed = between[mid.status != Status.CONVERGED]

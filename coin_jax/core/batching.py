@@ -134,13 +134,15 @@ def map_chunks(solve: Callable, args, chunk: int):
 
 
 def chunked(solve: Callable, targets, chunk: int, progress: bool = False,
-            desc: str = "multistart", whole: bool = False):
+            desc: str = "multistart", whole: bool = False, fill=None):
     """solve(targets (chunk, d)) -> pytree of arrays with a leading task axis, over every
-    chunk of `targets` (the last one padded with copies of its first task, so one compiled
-    shape serves every call); NumPy results for the T tasks. Fewer tasks than a chunk are
-    padded to the next power of two instead (a single target is not solved 64 times), unless
-    `whole` (a caller with many small calls of varying size: one compiled shape for all).
-    `progress` shows a bar on stderr that counts finished chunks."""
+    chunk of `targets` (the last one padded with copies of the first task, or with rows of
+    `fill` where given, so one compiled shape serves every call); NumPy results for the T
+    tasks. Fewer tasks than a chunk are padded to the next power of two instead (a single
+    target is not solved 64 times), unless `whole` (a caller with many small calls of varying
+    size: one compiled shape for all). A solver whose loop skips non-finite tasks pads with
+    fill=nan, so that the padding costs no iterations. `progress` shows a bar on stderr that
+    counts finished chunks."""
     targets = np.asarray(targets)
     n_tasks = len(targets)
     if n_tasks == 0:
@@ -148,7 +150,9 @@ def chunked(solve: Callable, targets, chunk: int, progress: bool = False,
     if not whole:
         chunk = min(chunk, 1 << (n_tasks - 1).bit_length())
     pad = (-n_tasks) % chunk
-    padded = np.concatenate([targets, np.repeat(targets[:1], pad, 0)]) if pad else targets
+    rows = np.repeat(targets[:1], pad, 0) if fill is None else np.full((pad, *targets.shape[1:]),
+                                                                         fill, targets.dtype)
+    padded = np.concatenate([targets, rows]) if pad else targets
     starts = range(0, len(padded), chunk)
     if progress:
         from tqdm import tqdm

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core.batching import chunked, map_blocks
 from ..core.fallback import FALLBACK_SEEDS, as_numpy, retry_failures
@@ -152,7 +153,7 @@ def coin_minima(table: SpatialTable, targets, options: SolverOptions = SolverOpt
     (best, second, found (T,)), NumPy. Keyed tracking starts from both."""
     data, _, _, axis, floor = coin_arguments(table, "coin", DEFAULT_CANDIDATES, axis, True, None)
     return chunked(lambda t: _coin_minima(table.arm, data, table.centre, t, options, axis, floor),
-                   check_targets(targets), CHUNK)
+                   check_targets(targets), CHUNK, fill=np.nan)
 
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
@@ -175,7 +176,7 @@ def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
     return chunked(
         lambda t: coin_batch(table.arm, data, table.centre, t, options, axis, n_candidates,
                              over_the_top, n_neighbours, floor),
-        check_targets(targets), CHUNK)
+        check_targets(targets), CHUNK, fill=np.nan)
 
 
 def coin_arguments(table: SpatialTable, method, n_candidates, axis, over_the_top, n_neighbours):

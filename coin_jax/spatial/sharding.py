@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 
 import jax
+import numpy as np
 
 from ..core.batching import chunked
 from ..core.sharding import per_shard, shard_tasks, task_mesh, to_host
@@ -46,4 +47,4 @@ def coin_solve_sharded(table: SpatialTable, targets, *, method: str = "coin",
         return to_host(_coin_sharded(shard_tasks(mesh, part), table.arm, data, table.centre,
                                      axis, floor, mesh, options, n_candidates, over_the_top,
                                      n_neighbours), len(part))
-    return chunked(solve, check_targets(targets), CHUNK * mesh.size)
+    return chunked(solve, check_targets(targets), CHUNK * mesh.size, fill=np.nan)

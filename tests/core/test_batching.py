@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coin_jax.core.angles import angle_gap, wrap_angle
-from coin_jax.core.batching import first_true, map_blocks
+from coin_jax.core.batching import chunked, first_true, map_blocks
 
 
 @pytest.mark.parametrize("rows, block", [(10, 4), (12, 4), (3, 8), (1, 1)])
@@ -39,3 +39,24 @@ def test_angle_gap_is_the_magnitude_of_the_wrapped_angle():
                         np.pi * np.arange(-7, 8), [0.0, 1e-12, -1e-12]])
     np.testing.assert_allclose(angle_gap(jnp.asarray(a)), np.abs(wrap_angle(jnp.asarray(a))),
                                rtol=0, atol=1e-12)  # +-pi both give pi
+
+
+@pytest.mark.parametrize("fill", [None, np.nan])
+def test_chunked_pads_the_last_chunk_and_returns_only_the_tasks(fill):
+    """Five tasks in chunks of four: the second chunk is the fifth task and three rows of
+    padding, copies of the first task or `fill`; the results are the five tasks' own."""
+    tasks = np.arange(10.0).reshape(5, 2)
+    seen = []
+
+    def solve(chunk):
+        seen.append(chunk.copy())
+        return {"sum": jnp.sum(chunk, axis=1)}
+
+    out = chunked(solve, tasks, 4, fill=fill)
+    np.testing.assert_array_equal(out["sum"], tasks.sum(1))
+    assert [len(c) for c in seen] == [4, 4]
+    padding = seen[1][1:]
+    if fill is None:
+        np.testing.assert_array_equal(padding, np.repeat(tasks[:1], 3, 0))
+    else:
+        assert np.isnan(padding).all()

@@ -154,12 +154,17 @@ _solve_from = jax.jit(solve_candidates, static_argnames="options")
 def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, axis,
                chunk: int = CHUNK, floor=None) -> Solution:
     """`_solve_from` in chunks of `chunk` tasks (one compiled shape per start count; the
-    last chunk padded), NumPy results; above `floor` where given."""
+    last chunk padded with NaN targets, which take no iterations), NumPy results; above
+    `floor` where given."""
     targets, q0, lam0 = (np.asarray(a) for a in (targets, q0, lam0))
     floor = floor_array(floor, targets.dtype)
-    return chunked(lambda i: _solve_from(chain, targets[i[:, 0]], q0[i[:, 0]], lam0[i[:, 0]],
-                                         options, axis, floor),
-                   np.arange(len(targets))[:, None], chunk)
+
+    def solve(rows):
+        i = rows[:, 0]
+        padding = (i < 0)[:, None]
+        return _solve_from(chain, np.where(padding, np.nan, targets[i]), q0[i], lam0[i],
+                           options, axis, floor)
+    return chunked(solve, np.arange(len(targets))[:, None], chunk, fill=-1)
 
 
 def improve_by_hops(chain: SpatialChain, targets, sol: Solution, options: SolverOptions,

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import jax
 import numpy as np
@@ -25,18 +24,8 @@ jax.config.update("jax_enable_x64", True)
 from coin_jax import spatial  # noqa: E402
 from coin_jax.core.selection import REFERENCE_TOL  # noqa: E402
 from coin_jax.core.solution import Status  # noqa: E402
+from coin_jax.core.timing import time_call  # noqa: E402
 from coin_jax.spatial import tracking  # noqa: E402
-
-
-def timed(fn, repeats: int):
-    """The result of fn() and the median wall time (s) of `repeats` calls after the first."""
-    result = fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - start)
-    return result, float(np.median(times))
 
 
 def main(argv=None) -> None:
@@ -54,7 +43,9 @@ def main(argv=None) -> None:
             ("keyed", int(s)) for s in args.strides.split(",")]:
         print(f"{mode} {stride or ''} ...", file=sys.stderr, flush=True)
         kw = {} if stride is None else {"stride": stride}
-        result, seconds = timed(lambda: tracking.track(table, points, mode, **kw), args.repeats)
+        _, seconds = time_call(lambda: tracking.track(table, points, mode, **kw),
+                               repeats=args.repeats)
+        result = tracking.track(table, points, mode, **kw)
         sol = result.solution
         if mode == "coin":
             coin = sol

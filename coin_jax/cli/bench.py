@@ -482,7 +482,8 @@ def format_table(result: dict) -> str:
     rows.append((f"spatial 11-joint, trefoil tracked, keyed (stride {keyed['stride']})",
                  f"{keyed['ms']:.1f} ms for {sp11['tasks']} waypoints, rate "
                  f"{keyed['global_rate']:.3f}; coin's eta at {keyed['reaches_coin_share']:.3f}",
-                 "<= 100 ms", _met(keyed["ms"], 100.0)))
+                 "<= 100 ms for 500", _met(keyed["ms"], 100.0) if sp11["tasks"] == 500
+                 else "not graded (the target is for 500)"))
     load = result.get("load_average_1min", {})
     rows.append(("load average (1 min) at start / end", f"{_fmt(load.get('start'), '.2f')} / "
                  f"{_fmt(load.get('end'), '.2f')} on {result['machine']['cores']} cores", "", ""))

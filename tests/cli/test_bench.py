@@ -78,6 +78,8 @@ def test_bench_figures_are_complete_and_graded(tmp_path):
     for row in ("one jitted task", "synchronous CPU dispatch", "compile", "slsqp_warm", "float32",
                 "keyed", "load average"):
         assert row in table
+    keyed_row = next(line for line in table.splitlines() if "keyed" in line)
+    assert ("not graded" in keyed_row) == (spatial["tasks"] != 500)  # the target is for 500
 
 
 def test_bench_subcommand_registers():

@@ -8,9 +8,10 @@ graded by `reaches_reference`, the timed batch on a uniform sample of its own ta
 
 Two comparisons, each on the same tasks and with medians on both sides:
   latency: one task per call, on one process: coin_jax's jitted `coin_solve` (the warm start
-      counted in; also in a fresh process with JAX's synchronous CPU dispatch, what a control
-      loop solving one target per call may set) and through the Python API, against scipy
-      SLSQP and IPOPT from the same warm starts (`peers.py`), and SLSQP from 100 random starts.
+      counted in) and through the Python API, each also in a fresh process with JAX's
+      synchronous CPU dispatch (what a control loop solving one target per call may set),
+      against scipy SLSQP and IPOPT from the same warm starts (`peers.py`), and SLSQP from
+      100 random starts.
   throughput: tasks per second on the machine's cores: coin_jax solves the graded tasks as
       one batch (and the 100,000-target batch), the peers run in a pool of worker processes
       (`peers.PeerPool`, one per core).
@@ -129,15 +130,18 @@ import numpy as np
 from coin_jax.cli.bench import _per_task_latency
 from coin_jax.planar import TrainingTable, coin_solve
 table = TrainingTable.load(sys.argv[1])
+tasks, repeats = np.load(sys.argv[2]), int(sys.argv[3])
 jitted = jax.jit(lambda t: coin_solve(table, t))
-print(_per_task_latency(jitted, np.load(sys.argv[2]), int(sys.argv[3])))
+print(_per_task_latency(jitted, tasks, repeats),
+      _per_task_latency(lambda t: coin_solve(table, t), tasks, repeats))
 """
 
 
-def _sync_latency(table, tasks, repeats) -> float:
-    """`_per_task_latency` of the jitted `coin_solve` in a fresh process whose JAX runs every
-    CPU computation on the calling thread (jax_cpu_enable_async_dispatch off: a process-wide
-    setting, read when the backend starts) (seconds)."""
+def _sync_latency(table, tasks, repeats) -> tuple[float, float]:
+    """`_per_task_latency` of the jitted `coin_solve` and of `coin_solve` itself in a fresh
+    process whose JAX runs every CPU computation on the calling thread
+    (jax_cpu_enable_async_dispatch off: a process-wide setting, read when the backend starts)
+    (seconds, seconds)."""
     import coin_jax
     with tempfile.TemporaryDirectory() as tmp:
         table.save(Path(tmp) / "table.npz")
@@ -150,7 +154,8 @@ def _sync_latency(table, tasks, repeats) -> float:
     if out.returncode:
         raise RuntimeError("the synchronous-dispatch latency process failed:\n"
                            + out.stderr[-2000:])
-    return float(out.stdout.split()[-1])
+    jitted, api = out.stdout.split()[-2:]
+    return float(jitted), float(api)
 
 
 def _subset(sol, idx):
@@ -276,7 +281,9 @@ def run_bench(config: BenchConfig = FULL, progress: bool = True, devices=None) -
                                                  config.latency_repeats)}
     p4["single_task_us"] = latency["coin_jax_jitted"] * 1e6
     p4["single_task_api_us"] = latency["coin_jax_api"] * 1e6
-    p4["single_task_sync_dispatch_us"] = _sync_latency(table, tasks, config.latency_repeats) * 1e6
+    sync_jitted, sync_api = _sync_latency(table, tasks, config.latency_repeats)
+    p4["single_task_sync_dispatch_us"] = sync_jitted * 1e6
+    p4["single_task_api_sync_dispatch_us"] = sync_api * 1e6
     p4["single_task_first_call_s"] = time_call(
         jax.jit(lambda t: coin_solve(table, t)), tasks[:1], repeats=1)[0]
 
@@ -464,6 +471,8 @@ def format_table(result: dict) -> str:
          _fmt(p4.get("single_task_sync_dispatch_us"), ".1f") + " us", "", ""),
         ("one task through coin_solve", _fmt(p4["single_task_api_us"], ".1f") + " us", "<= 100 us",
          _met(p4["single_task_api_us"], 100.0)),
+        ("one task through coin_solve, synchronous CPU dispatch (fresh process)",
+         _fmt(p4.get("single_task_api_sync_dispatch_us"), ".1f") + " us", "", ""),
         (f"compile, batch {largest} ({_first_calls(len(p4['compile_first_calls_s']))})",
          _fmt(p4["compile_s"], ".2f") + " s", "<= 3 s",
          _met(p4["compile_s"], 3.0)),

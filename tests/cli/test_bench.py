@@ -53,7 +53,7 @@ def test_bench_figures_are_complete_and_graded(tmp_path):
     assert p4["coin_us_per_task"].keys() == {"1", "100", "10000", "100000"}
     assert p4["coin_us_per_task"]["10000"] is None and p4["coin_us_per_task_reason"]["10000"]
     for key in ("single_task_us", "single_task_sync_dispatch_us", "single_task_api_us",
-                "compile_s"):
+                "single_task_api_sync_dispatch_us", "compile_s"):
         assert p4[key] > 0
     # the graded tasks and the timed batch (a sample of its own tasks) reach the reference
     assert p4["global_rate"] == 1.0 and p4["batch"]["global_rate_graded_sample"] == 1.0
@@ -75,7 +75,8 @@ def test_bench_figures_are_complete_and_graded(tmp_path):
     assert spatial["keyed"]["ms"] > 0 and 0.0 <= spatial["keyed"]["global_rate"] <= 1.0
     assert 0.0 <= spatial["keyed"]["reaches_coin_share"] <= 1.0
     table = format_table(result)
-    for row in ("one jitted task", "synchronous CPU dispatch", "compile", "slsqp_warm", "float32",
+    for row in ("one jitted task", "synchronous CPU dispatch", "one task through coin_solve, sync",
+                "compile", "slsqp_warm", "float32",
                 "keyed", "load average"):
         assert row in table
     keyed_row = next(line for line in table.splitlines() if "keyed" in line)

@@ -39,12 +39,18 @@ class Kernel(NamedTuple):
         return self.finish(target, q0, lam0, state)
 
 
-def rarely(pred, fn: Callable, default):
-    """fn() where pred, else default (a pytree like fn's result). A one-trip while_loop
-    instead of lax.cond: under vmap it runs fn only when some lane needs it (lax.cond would
-    become a select and always run fn), and for one task only when that task does."""
-    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()),
-                              (pred, default))[1]
+def rarely(pred, fn: Callable, default, *operands):
+    """fn(*operands) where pred, else default (a pytree like fn's result). A one-trip
+    while_loop instead of lax.cond: under vmap it runs fn only when some lane needs it
+    (lax.cond would become a select and always run fn), and for one task only when that task
+    does. fn must read its inputs from `operands`, not from its closure: the loop's body
+    reads them through a select on the loop's own flag, so that XLA cannot hoist fn out of
+    the loop as loop-invariant code (a closure's fn was hoisted, and ran on every call)."""
+    def body(c):
+        live = c[0]
+        args = jax.tree_util.tree_map(lambda x: jnp.where(live, x, jnp.zeros_like(x)), operands)
+        return jnp.zeros_like(live), fn(*args)
+    return jax.lax.while_loop(lambda c: c[0], body, (pred, default))[1]
 
 
 def first_true(mask, size: int, fill: int):

@@ -243,8 +243,8 @@ def bounded_update(chain: SpatialChain, q_prev, q_new, bound, floor):
     s = jnp.minimum(1.0, bound / jnp.maximum(largest, jnp.finfo(d.dtype).tiny))
     cut = s < 1
     # an uncut update is q_new itself (above the floor): no kinematics on the loop's hot path
-    s = rarely(cut, lambda: halve_until(
-        s, lambda a: jnp.all(joint_heights(chain, q_prev + a * d) > floor)), s)
+    s = rarely(cut, lambda s, q_prev, d: halve_until(
+        s, lambda a: jnp.all(joint_heights(chain, q_prev + a * d) > floor)), s, s, q_prev, d)
     q = q_prev + s * d
     return jnp.where(cut, jnp.where(free, wrap_angle(q), q), q_new), cut
 

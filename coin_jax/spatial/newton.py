@@ -412,7 +412,7 @@ def _shifted(m_zz, base):
 def _inertia_one(m_zz, l0, pd, base):
     """(s, L): (0, l0) where m_zz is positive definite (pd; l0 its Cholesky factor), else
     `_shifted` (`_step`)."""
-    return rarely(~pd, lambda: _shifted(m_zz, base), (jnp.zeros((), m_zz.dtype), l0))
+    return rarely(~pd, _shifted, (jnp.zeros((), m_zz.dtype), l0), m_zz, base)
 
 
 _inertia = jax.custom_batching.custom_vmap(_inertia_one)

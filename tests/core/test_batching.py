@@ -6,7 +6,32 @@ import numpy as np
 import pytest
 
 from coin_jax.core.angles import angle_gap, wrap_angle
-from coin_jax.core.batching import chunked, first_true, map_blocks
+from coin_jax.core.batching import chunked, first_true, map_blocks, rarely
+
+
+def _rarely_cholesky(pred, a):
+    return rarely(pred, lambda a: jnp.linalg.cholesky(a + 2.0 * jnp.eye(3)), jnp.eye(3), a)
+
+
+@pytest.mark.parametrize("lanes", [None, 6])
+def test_rarely_gives_fn_or_the_default_and_keeps_fn_inside_its_loop(lanes):
+    """Its answers, and the point of it: fn stays inside the one-trip loop (XLA hoisted a fn
+    that read its inputs from its closure out of the loop as loop-invariant code, so it ran
+    on every call), alone and under vmap."""
+    rng = np.random.default_rng(0)
+    m = rng.normal(size=(6, 3, 3))
+    a = jnp.asarray(m @ np.swapaxes(m, 1, 2))
+    pred = jnp.asarray([True, False, True, False, False, True])
+    fn = jax.jit(_rarely_cholesky) if lanes is None else jax.jit(jax.vmap(_rarely_cholesky))
+    args = (pred[0], a[0]) if lanes is None else (pred, a)
+    got = np.asarray(fn(*args)).reshape(-1, 3, 3)
+    for i, row in enumerate(got):
+        want = np.linalg.cholesky(np.asarray(a[i]) + 2 * np.eye(3)) if pred[i] else np.eye(3)
+        np.testing.assert_allclose(row, want, rtol=1e-12, atol=1e-12)
+    hlo = fn.lower(*args).compile().as_text()
+    entry = hlo[hlo.index("\nENTRY"):]
+    entry = entry[:entry.index("\n}")]
+    assert "while(" in entry and "potrf" not in entry, "fn was hoisted out of rarely's loop"
 
 
 @pytest.mark.parametrize("rows, block", [(10, 4), (12, 4), (3, 8), (1, 1)])

@@ -45,7 +45,8 @@ def rarely(pred, fn: Callable, default, *operands):
     (lax.cond would become a select and always run fn), and for one task only when that task
     does. fn must read its inputs from `operands`, not from its closure: the loop's body
     reads them through a select on the loop's own flag, so that XLA cannot hoist fn out of
-    the loop as loop-invariant code (a closure's fn was hoisted, and ran on every call)."""
+    the loop as loop-invariant code (a closure's fn was hoisted into the enclosing Newton
+    loop and ran on every iteration)."""
     def body(c):
         live = c[0]
         args = jax.tree_util.tree_map(lambda x: jnp.where(live, x, jnp.zeros_like(x)), operands)

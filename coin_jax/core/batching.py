@@ -46,7 +46,11 @@ def rarely(pred, fn: Callable, default, *operands):
     does. fn must read its inputs from `operands`, not from its closure: the loop's body
     reads them through a select on the loop's own flag, so that XLA cannot hoist fn out of
     the loop as loop-invariant code (a closure's fn was hoisted into the enclosing Newton
-    loop and ran on every iteration)."""
+    loop and ran on every iteration). Under vmap the lanes that do not need fn see zeros
+    (their results are discarded), so their share of the work is trivial (the inertia
+    correction of a zero matrix ends at once); passing every lane's own inputs through
+    `lax.optimization_barrier` instead was no faster (one spatial11 target 1.015x, 300
+    pairs). fn must therefore accept zeros."""
     def body(c):
         live = c[0]
         args = jax.tree_util.tree_map(lambda x: jnp.where(live, x, jnp.zeros_like(x)), operands)

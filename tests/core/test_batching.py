@@ -17,7 +17,7 @@ def _rarely_cholesky(pred, a):
 def test_rarely_gives_fn_or_the_default_and_keeps_fn_inside_its_loop(lanes):
     """Its answers, and the point of it: fn stays inside the one-trip loop (XLA hoisted a fn
     that read its inputs from its closure out of the loop as loop-invariant code, so it ran
-    on every call), alone and under vmap."""
+    whether needed or not), alone and under vmap."""
     rng = np.random.default_rng(0)
     m = rng.normal(size=(6, 3, 3))
     a = jnp.asarray(m @ np.swapaxes(m, 1, 2))

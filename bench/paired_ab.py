@@ -2,6 +2,7 @@
 
     python bench/paired_ab.py REF --kind spatial --table T.npz [--targets 1] [--pairs 200]
     python bench/paired_ab.py REF --kind planar  --table T.npz [--targets 100000] [--pairs 10]
+    python bench/paired_ab.py REF --kind knot    --table T.npz [--targets 500] [--pairs 20]
 
 On a shared machine the same program can run 2x slower an hour later (docs/design.md,
 pitfalls), so figures from separate runs cannot tell a 10 % change from the drift. Here REF
@@ -13,7 +14,8 @@ new first for odd k, on the k-th slice of a pool of targets, and keeps the ratio
 Printed: both sides' median and min per task, the pairs' median ratio with its interquartile
 range, and whether the answers agree (statuses, iterations, eta where both converged).
 Spatial targets: `spatial.random_targets`, or on a chain with finite joint limits postures
-drawn within them (`spatial.atlas.sample_targets`). `--compile` times first calls instead:
+drawn within them (`spatial.atlas.sample_targets`). `knot` tracks `coin-jax track`'s default
+knot of --targets waypoints (`spatial.track`, keyed mode) in every call, with a spatial table. `--compile` times first calls instead:
 every call follows `jax.clear_caches()`, so it traces, compiles and runs once (seconds per
 call). Progress on stderr.
 """
@@ -51,13 +53,19 @@ def import_ref(ref: str, into: Path):
 
 
 def solver(package, kind: str, table_path: str):
-    """(table, coin_solve) of one package."""
+    """(table, solve(table, targets) -> Solution) of one package."""
+    if kind == "knot":
+        return package.spatial.SpatialTable.load(table_path), lambda table, points: \
+            package.spatial.track(table, points, "keyed").solution
     if kind == "spatial":
         return package.spatial.SpatialTable.load(table_path), package.spatial.coin_solve
     return package.core.table_file.load_table(table_path), package.planar.coin_solve
 
 
 def target_pool(package, kind: str, table, count: int, seed: int):
+    if kind == "knot":  # `coin-jax track`'s default knot (cli/track.py)
+        reach = float(table.radii[-1] / 0.95)
+        return package.spatial.trefoil(count, table.centre, 0.55 * reach, 0.05 * reach)
     if kind == "planar":
         return np.asarray(package.planar.random_targets(table.arm, count, seed))
     limits = np.asarray(table.arm.joint_limits)
@@ -79,7 +87,7 @@ def agreement(old, new) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("ref", help="the commit or branch to compare against")
-    parser.add_argument("--kind", choices=("spatial", "planar"), required=True)
+    parser.add_argument("--kind", choices=("spatial", "planar", "knot"), required=True)
     parser.add_argument("--table", required=True, help="a saved table both versions load")
     parser.add_argument("--targets", type=int, default=1, help="targets per call")
     parser.add_argument("--pairs", type=int, default=50)
@@ -94,8 +102,8 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         sides = {"old": solver(import_ref(args.ref, Path(tmp)), args.kind, args.table),
                  "new": solver(coin_jax, args.kind, args.table)}
-        pool = target_pool(coin_jax, args.kind, sides["new"][0],
-                           args.targets * min(args.pairs, 8), args.seed)
+        pool = target_pool(coin_jax, args.kind, sides["new"][0], args.targets * (
+            1 if args.kind == "knot" else min(args.pairs, 8)), args.seed)
         first = {}
         for name, (table, solve) in sides.items():
             start = time.perf_counter()
@@ -119,7 +127,8 @@ def main(argv=None):
     ratio = new / old
     print(f"{args.kind}, {args.targets} target(s) per call, {args.pairs} pairs"
           f"{' of first calls' if args.compile else ''}, against {args.ref}:")
-    unit = "s per first call" if args.compile else "us/task"
+    unit = "s per first call" if args.compile else "us/waypoint" if args.kind == "knot" \
+        else "us/task"
     print(f"  old: median {np.median(old):.2f} min {old.min():.2f} {unit}")
     print(f"  new: median {np.median(new):.2f} min {new.min():.2f} {unit}")
     print(f"  new / old per pair: median {np.median(ratio):.3f} (interquartile "

@@ -38,6 +38,25 @@ def test_paired_ab_against_head_finds_the_same_answers(planar4_table, tmp_path):
 
 
 @pytest.mark.slow
+def test_paired_ab_tracks_the_knot_with_both_sides(tmp_path):
+    """`--kind knot`: both sides track the same knot in keyed mode; against HEAD the answers
+    are the same exactly, and the figures are per waypoint."""
+    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    from coin_jax import spatial
+    table = spatial.train(spatial.spatial_presets()["turntable4"], n_samples=8, n_seeds=8,
+                          directions=spatial.sphere_directions(3, 4))
+    table.save(tmp_path / "t4.npz")
+    run = subprocess.run([sys.executable, str(REPO / "bench" / "paired_ab.py"), "HEAD", "--kind",
+                          "knot", "--table", str(tmp_path / "t4.npz"), "--targets", "24",
+                          "--pairs", "2"], capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr
+    assert "us/waypoint" in run.stdout and "new / old per pair: median" in run.stdout
+    assert "statuses equal 1.0000, iterations equal 1.0000" in run.stdout
+    assert "max |d eta| where both converged 0.00e+00" in run.stdout
+
+
+@pytest.mark.slow
 def test_keyed_tracking_script_grades_every_mode_against_coin(tmp_path):
     """bench/keyed_tracking.py runs on a small table and prints one row per mode and stride,
     coin mode graded against itself (nothing above or below its own eta)."""

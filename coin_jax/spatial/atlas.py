@@ -34,7 +34,7 @@ from ..core.batching import chunked, first_true
 from ..core.interior import free_joints
 from ..core.solution import Solution, SolverOptions, Status
 from .chain import SpatialChain
-from .newton import floor_array, random_postures, solve_candidates
+from .newton import FIRST_PASS, floor_array, random_postures, solve_candidates
 from .problem import forward_kinematics, joint_heights
 
 POOL = 32         # nearest samples a query's candidates are chosen from
@@ -148,14 +148,15 @@ def seam_hops(chain: SpatialChain, q):
     return starts, at_lo | at_hi
 
 
-_solve_from = jax.jit(solve_candidates, static_argnames="options")
+_solve_from = jax.jit(solve_candidates, static_argnames=("options", "first_pass", "block"))
 
 
 def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, axis,
-               chunk: int = CHUNK, floor=None) -> Solution:
+               chunk: int = CHUNK, floor=None, first_pass: int = FIRST_PASS,
+               block: int | None = None) -> Solution:
     """`_solve_from` in chunks of `chunk` tasks (one compiled shape per start count; the
     last chunk padded with NaN targets, which take no iterations), NumPy results; above
-    `floor` where given."""
+    `floor` where given; first_pass and block as `newton.newton_solve_batch`'s."""
     targets, q0, lam0 = (np.asarray(a) for a in (targets, q0, lam0))
     floor = floor_array(floor, targets.dtype)
 
@@ -163,7 +164,7 @@ def solve_from(chain: SpatialChain, targets, q0, lam0, options: SolverOptions, a
         i = rows[:, 0]
         padding = (i < 0)[:, None]
         return _solve_from(chain, np.where(padding, np.nan, targets[i]), q0[i], lam0[i],
-                           options, axis, floor)
+                           options, axis, floor, first_pass, block)
     return chunked(solve, np.arange(len(targets))[:, None], chunk, fill=-1)
 
 

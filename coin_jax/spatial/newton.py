@@ -690,20 +690,24 @@ def newton_solve_batch(chain: SpatialChain, targets, q0, lam0,
 
 
 def solve_lanes(chain: SpatialChain, targets, q0, lam0, options: SolverOptions,
-                axis: TippingAxis | None = None, floor=None) -> Solution:
+                axis: TippingAxis | None = None, floor=None, first_pass: int = FIRST_PASS,
+                block: int | None = None) -> Solution:
     """Newton from every start (T, C, n), (T, C, 3) of every target (T, 3) as one flat batch
-    (`newton_solve_batch`): a Solution (T, C, ...)."""
+    (`newton_solve_batch`, with its first_pass and block): a Solution (T, C, ...)."""
     t, c, n = q0.shape
     flat = newton_solve_batch(chain, jnp.repeat(targets, c, 0), q0.reshape(t * c, n),
-                              lam0.reshape(t * c, 3), options, axis, floor=floor)
+                              lam0.reshape(t * c, 3), options, axis, first_pass, block,
+                              floor=floor)
     return jax.tree_util.tree_map(lambda x: x.reshape(t, c, *x.shape[1:]), flat)
 
 
 def solve_candidates(chain: SpatialChain, targets, q0, lam0, options: SolverOptions,
-                     axis: TippingAxis | None = None, floor=None) -> Solution:
+                     axis: TippingAxis | None = None, floor=None, first_pass: int = FIRST_PASS,
+                     block: int | None = None) -> Solution:
     """`solve_lanes`, then per target the lowest-eta converged strict minimum
     (`best_candidate`)."""
-    return best_candidate(solve_lanes(chain, targets, q0, lam0, options, axis, floor))
+    return best_candidate(solve_lanes(chain, targets, q0, lam0, options, axis, floor,
+                                      first_pass, block))
 
 
 # --------------------------------------------------------------------- multistart (II.E)

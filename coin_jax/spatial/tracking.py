@@ -21,7 +21,6 @@ the tracked optimum changed branch.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -34,18 +33,19 @@ from ..core.selection import best_candidate, best_of
 from ..core.solution import Solution, SolverOptions, Status
 from .atlas import solve_from
 from .coin import coin_minima, coin_solve, warm_starts
-from .newton import check_targets, floor_array, newton_solve
+from .newton import BLOCK, check_targets, floor_array, newton_solve
 from .problem import lateral_axis
 from .training import SpatialTable
 
 MODES = ("coin", "keyed", "continuation")
 KEY_STRIDE = 8  # waypoints per key in keyed mode (docs/spatial.md: 4 to 32 measured)
-BETWEEN_CHUNK = 512  # waypoint lanes per call between the keys: the default knot's 1,352 in
-                     # calls of 512 took 0.82x the time of one call padded to 2,048 lanes
-# iterations of a lane between the keys in its first call: from a neighbour's minimum most
-# lanes converge in 3-5, while 1-2 % run to the cap of 30 and keep a compacted tail going for
-# every block; those few go on in a second call (from their starts: the same answers)
-BETWEEN_MAX_ITER = 12
+# the lanes between the keys, one call of up to BETWEEN_CHUNK lanes (the default knot's 1,352,
+# padded to 2,048) in 64-lane blocks after a first pass of 4 iterations: from a neighbour's
+# minimum 83 % converge in 3-4 iterations, 2 % run past 12, and the compacted tail finishes
+# those: the knot in 0.88x the time of calls of 512 lanes in the default blocks (2,048 lanes
+# get wide ones, `newton.lane_block`), to 12 iterations first (docs/spatial.md)
+BETWEEN_CHUNK = 2048
+BETWEEN_FIRST_PASS = 4
 
 
 def trefoil(n_points: int, centre, distance: float, size: float):
@@ -121,16 +121,8 @@ def _keyed(table: SpatialTable, points, options, axis, stride: int) -> Solution:
     key, second_slot = slot_key[task, slot], slot >= 2
     q0 = np.where(second_slot[:, None], second.q[key], best.q[key])
     lam0 = np.where(second_slot[:, None], second.lam[key], best.lam[key])
-    capped = dataclasses.replace(options, max_iter=min(options.max_iter, BETWEEN_MAX_ITER))
-    lanes = solve_from(table.arm, points[between[task]], q0[:, None], lam0[:, None], capped,
-                       axis, BETWEEN_CHUNK, table.floor)
-    again = np.flatnonzero((lanes.status == Status.MAX_ITER)
-                           & (lanes.iterations >= capped.max_iter))
-    if again.size and capped.max_iter < options.max_iter:
-        for field, x in zip(lanes, solve_from(table.arm, points[between[task[again]]],
-                                              q0[again, None], lam0[again, None], options, axis,
-                                              BETWEEN_CHUNK, table.floor)):
-            field[again] = x
+    lanes = solve_from(table.arm, points[between[task]], q0[:, None], lam0[:, None], options,
+                       axis, BETWEEN_CHUNK, table.floor, BETWEEN_FIRST_PASS, BLOCK)
     # back to (B, 4) candidates; an unused slot is never chosen (`best_of`: slot 0 is used)
     grid = Solution(*(np.zeros((len(between), 4, *f.shape[1:]), f.dtype) for f in lanes))
     for g, f in zip(grid, lanes):

@@ -8,7 +8,7 @@ Lanes: the COIN candidates of --targets random targets (bench/spatial_newton.py'
 saved one); the step is timed at the iterates after two steps (where about half the lanes
 still need the inertia shift), in blocks of 64 lanes as `newton_solve_batch` runs it and in
 one vmap over all lanes. `no shift` is the step of this tree with the shift (`_min_eig` and
-a second Cholesky, `rarely`) never taken: the difference is its cost where some lane of a
+a second Cholesky, `_inertia`) never taken: the difference is its cost where some lane of a
 block needs it (on spatial11's COIN lanes 77 % of the blocks' iterations). Timings: min and median of --repeats calls after a compiling one.
 
     python bench/spatial_step_profile.py [--base main] [--robot spatial11] [--floor Y]
@@ -33,7 +33,7 @@ def stages(newton, chain, lanes, floor, options):
     from coin_jax.spatial.problem import lateral_axis
     axis, (tg, q0, lam0) = lateral_axis(), lanes
     bounds = newton._bounds(chain, floor)
-    init = lambda t, q, l: newton._init(chain, t, q, l, axis, bounds, True)  # noqa: E731
+    init = lambda t, q, l: newton._init(chain, t, q, l, axis, bounds, True, options)  # noqa
     step = lambda t, s: newton._step(chain, t, axis, options, bounds, s)  # noqa: E731
     state = jax.jit(jax.vmap(init))(tg, q0, lam0)
     for _ in range(2):
@@ -75,11 +75,12 @@ def main(argv=None):
     floor = None if args.floor is None else jnp.asarray(args.floor)
     runs = {"base": stages(old_solver(args.base), chain, lanes, floor, options),
             "this tree": stages(newton, chain, lanes, floor, options)}
-    rarely, newton.rarely = newton.rarely, lambda pred, fn, default: default
+    inertia = newton._inertia  # the step traced with the correction never taken
+    newton._inertia = lambda m_zz, l0, pd, base: (jnp.zeros((), m_zz.dtype), l0)
     fn, state = stages(newton, chain, lanes, floor, options)["step"]
     state = runs["this tree"]["step"][1]  # the same iterates
-    runs["no shift"] = {"step": (fn.lower(*state).compile(), state)}  # traced with no shift
-    newton.rarely = rarely
+    runs["no shift"] = {"step": (fn.lower(*state).compile(), state)}
+    newton._inertia = inertia
     for fns in runs.values():
         for fn, a in fns.values():
             jax.block_until_ready(fn(*a))

@@ -57,6 +57,24 @@ def test_paired_ab_tracks_the_knot_with_both_sides(tmp_path):
 
 
 @pytest.mark.slow
+def test_spatial_step_profile_times_every_stage_of_both_trees():
+    """bench/spatial_step_profile.py reaches the solver's private stages (`_init`, `_step`,
+    `_finish`, `_inertia`), so a change of their signatures must not leave it broken: it
+    prints a time for every stage of the base, this tree and the step without the shift."""
+    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    run = subprocess.run([sys.executable, str(REPO / "bench" / "spatial_step_profile.py"),
+                          "--base", "HEAD", "--robot", "turntable4", "--targets", "8",
+                          "--repeats", "1", "--train-samples", "4", "--train-seeds", "8"],
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr
+    rows = {tuple(line.split()[:-4]) for line in run.stdout.splitlines() if "us/lane" in line}
+    stages = {("derivatives",), ("finish",), ("init",), ("step",), ("step,", "one", "vmap")}
+    assert rows == {(*s, *who) for s in stages for who in (("base",), ("this", "tree"))} | {
+        ("step", "no", "shift")}
+
+
+@pytest.mark.slow
 def test_keyed_tracking_script_grades_every_mode_against_coin(tmp_path):
     """bench/keyed_tracking.py runs on a small table and prints one row per mode and stride,
     coin mode graded against itself (nothing above or below its own eta)."""

@@ -15,9 +15,10 @@ Printed: both sides' median and min per task, the pairs' median ratio with its i
 range, and whether the answers agree (statuses, iterations, eta where both converged).
 Spatial targets: `spatial.random_targets`, or on a chain with finite joint limits postures
 drawn within them (`spatial.atlas.sample_targets`). `knot` tracks `coin-jax track`'s default
-knot of --targets waypoints (`spatial.track`, keyed mode) in every call, with a spatial table. `--compile` times first calls instead:
-every call follows `jax.clear_caches()`, so it traces, compiles and runs once (seconds per
-call). Progress on stderr.
+knot of --targets waypoints (`spatial.track`, keyed mode) in every call, with a spatial table;
+its times are per waypoint. `--compile` times first calls instead: every call follows
+`jax.clear_caches()`, so it traces, compiles and runs once (seconds per call). Progress on
+stderr.
 """
 
 from __future__ import annotations

@@ -9,13 +9,28 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def skip_without_git():
+    """The scripts that compare against a commit need this checkout's history."""
+    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+
+
+@pytest.fixture(scope="module")
+def turntable4_table(tmp_path_factory):
+    """A tiny saved ray table of turntable4 (seconds to train), shared by the spatial scripts."""
+    from coin_jax import spatial
+    path = tmp_path_factory.mktemp("tables") / "t4.npz"
+    spatial.train(spatial.spatial_presets()["turntable4"], n_samples=8, n_seeds=8,
+                  directions=spatial.sphere_directions(3, 4)).save(path)
+    return path
+
+
 @pytest.mark.slow
 def test_paired_ab_against_head_finds_the_same_answers(planar4_table, tmp_path):
     """Against HEAD (the working tree's own code, in a fresh clone) the two sides must give
     the same answers exactly, and the script prints a ratio per side; a bad REF is a one-line
     error and a non-zero exit."""
-    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
-        pytest.skip("not a git checkout")
+    skip_without_git()
     table = tmp_path / "p4.npz"
     planar4_table.save(table)
     script = [sys.executable, str(REPO / "bench" / "paired_ab.py")]
@@ -38,17 +53,12 @@ def test_paired_ab_against_head_finds_the_same_answers(planar4_table, tmp_path):
 
 
 @pytest.mark.slow
-def test_paired_ab_tracks_the_knot_with_both_sides(tmp_path):
+def test_paired_ab_tracks_the_knot_with_both_sides(turntable4_table):
     """`--kind knot`: both sides track the same knot in keyed mode; against HEAD the answers
     are the same exactly, and the figures are per waypoint."""
-    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
-        pytest.skip("not a git checkout")
-    from coin_jax import spatial
-    table = spatial.train(spatial.spatial_presets()["turntable4"], n_samples=8, n_seeds=8,
-                          directions=spatial.sphere_directions(3, 4))
-    table.save(tmp_path / "t4.npz")
+    skip_without_git()
     run = subprocess.run([sys.executable, str(REPO / "bench" / "paired_ab.py"), "HEAD", "--kind",
-                          "knot", "--table", str(tmp_path / "t4.npz"), "--targets", "24",
+                          "knot", "--table", str(turntable4_table), "--targets", "24",
                           "--pairs", "2"], capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stderr
     assert "us/waypoint" in run.stdout and "new / old per pair: median" in run.stdout
@@ -57,15 +67,14 @@ def test_paired_ab_tracks_the_knot_with_both_sides(tmp_path):
 
 
 @pytest.mark.slow
-def test_spatial_step_profile_times_every_stage_of_both_trees():
+def test_spatial_step_profile_times_every_stage_of_both_trees(turntable4_table):
     """bench/spatial_step_profile.py reaches the solver's private stages (`_init`, `_step`,
     `_finish`, `_inertia`), so a change of their signatures must not leave it broken: it
     prints a time for every stage of the base, this tree and the step without the shift."""
-    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
-        pytest.skip("not a git checkout")
+    skip_without_git()
     run = subprocess.run([sys.executable, str(REPO / "bench" / "spatial_step_profile.py"),
                           "--base", "HEAD", "--robot", "turntable4", "--targets", "8",
-                          "--repeats", "1", "--train-samples", "4", "--train-seeds", "8"],
+                          "--repeats", "1", "--table", str(turntable4_table)],
                          capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stderr
     rows = {tuple(line.split()[:-4]) for line in run.stdout.splitlines() if "us/lane" in line}
@@ -75,15 +84,11 @@ def test_spatial_step_profile_times_every_stage_of_both_trees():
 
 
 @pytest.mark.slow
-def test_keyed_tracking_script_grades_every_mode_against_coin(tmp_path):
+def test_keyed_tracking_script_grades_every_mode_against_coin(turntable4_table):
     """bench/keyed_tracking.py runs on a small table and prints one row per mode and stride,
     coin mode graded against itself (nothing above or below its own eta)."""
-    from coin_jax import spatial
-    table = spatial.train(spatial.spatial_presets()["turntable4"], n_samples=8, n_seeds=8,
-                          directions=spatial.sphere_directions(3, 4))
-    table.save(tmp_path / "t4.npz")
     run = subprocess.run([sys.executable, str(REPO / "bench" / "keyed_tracking.py"), "--table",
-                          str(tmp_path / "t4.npz"), "--points", "24", "--strides", "4,8",
+                          str(turntable4_table), "--points", "24", "--strides", "4,8",
                           "--repeats", "1"], capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stderr
     rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in run.stdout.splitlines()

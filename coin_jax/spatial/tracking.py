@@ -39,11 +39,11 @@ from .training import SpatialTable
 
 MODES = ("coin", "keyed", "continuation")
 KEY_STRIDE = 8  # waypoints per key in keyed mode (docs/spatial.md: 4 to 32 measured)
-# the lanes between the keys, one call of up to BETWEEN_CHUNK lanes (the default knot's 1,352,
-# padded to 2,048) in 64-lane blocks after a first pass of 4 iterations: from a neighbour's
-# minimum 83 % converge in 3-4 iterations, 2 % run past 12, and the compacted tail finishes
-# those: the knot in 0.88x the time of calls of 512 lanes in the default blocks (2,048 lanes
-# get wide ones, `newton.lane_block`), to 12 iterations first (docs/spatial.md)
+# the lanes between the keys: one call of up to BETWEEN_CHUNK lanes (the default knot's 1,352
+# padded to 2,048 with NaN targets) in BLOCK-lane blocks, not the wide blocks a batch of 2,048
+# gets (`newton.lane_block`), after a first pass of BETWEEN_FIRST_PASS iterations: from a
+# neighbour's minimum 83 % of the lanes converge in 3-4, and the compacted tail finishes the 2 %
+# that run past 12 (0.88x the time of the earlier calls of 512 lanes, docs/spatial.md)
 BETWEEN_CHUNK = 2048
 BETWEEN_FIRST_PASS = 4
 

@@ -92,7 +92,7 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
     batch of at most one block is plain `vmap(kernel.solve)`.
 
     Sweeps of S = tail_fraction * B lanes (whole blocks of `block` lanes, each block stopping
-    at its own slowest lane): first the lanes in order, S at a time, each at most
+    at its own slowest lane): first the active lanes in order, S at a time, each at most
     `first_pass` iterations; then the lanes left unfinished, compacted, S at a time, to
     `kernel.max_iter`, or at most `tail_step` more iterations per sweep (the still
     unfinished ones are then gathered again). One sweep is one loop body whatever its kind,
@@ -104,15 +104,14 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
     if batch <= block:  # one block: the compaction machinery would cost more than it saves
         return jax.vmap(kernel.solve)(targets, q0, lam0)
     size = min(math.ceil(tail_fraction * batch / block), math.ceil(batch / block)) * block
-    fresh = math.ceil(batch / size)  # sweeps over the lanes in order
 
     def unfinished(st):
         return jax.vmap(kernel.running, (0, None))(st, kernel.max_iter)
 
     def sweep(carry):
-        state, r, _ = carry
-        in_order = r < fresh
-        idx = jax.lax.cond(in_order, lambda: jnp.minimum(r * size + jnp.arange(size), batch),
+        state, r = carry
+        in_order = r * size < active
+        idx = jax.lax.cond(in_order, lambda: jax.lax.dynamic_slice(order, (r * size,), (size,)),
                            lambda: first_true(unfinished(state), size, batch))
         sub = jax.tree_util.tree_map(lambda x: x.at[idx].get(mode="clip"), state)
         sub = sub._replace(active=sub.active & (idx < batch))  # fill lanes stay idle
@@ -121,11 +120,15 @@ def solve_batch(kernel: Kernel, targets, q0, lam0, first_pass: int = 8,
         cap = jnp.where(in_order, min(first_pass, kernel.max_iter), tail)
         sub = _iterate_blocks(kernel, targets.at[idx].get(mode="clip"), sub, cap, block)
         state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), state, sub)
-        return state, r + 1, (r + 1 < fresh) | jnp.any(unfinished(state))
+        return state, r + 1
 
     state = jax.vmap(kernel.init)(targets, q0, lam0)
-    state, _, _ = jax.lax.while_loop(lambda c: c[2], sweep,
-                                     (state, jnp.asarray(0), jnp.asarray(True)))
+    # the first pass takes the active lanes only, in order, so that lanes idle from the start
+    # (padding, unreachable or non-finite targets, starts below a floor) fill none of its
+    # blocks; `order` (padded with fill lanes) lists them, `active` counts them
+    order, active = first_true(state.active, batch + size, batch), jnp.sum(state.active)
+    state, _ = jax.lax.while_loop(lambda c: (c[1] * size < active) | jnp.any(unfinished(c[0])),
+                                  sweep, (state, jnp.asarray(0)))
     return jax.vmap(kernel.finish)(targets, q0, lam0, state)
 
 

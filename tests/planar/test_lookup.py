@@ -89,11 +89,15 @@ def test_mirror_image_targets_get_mirror_answers(planar4_table):
     np.testing.assert_allclose(up.eta, down.eta, atol=2e-9)
 
 
-def test_solve_batch_equals_plain_vmap(planar4):
-    """More lanes than one block: the sweeps (in order, then the stragglers compacted) give
-    every lane exactly the iterations and answer of its own unbatched solve."""
+@pytest.mark.parametrize("idle", [False, True])
+def test_solve_batch_equals_plain_vmap(planar4, idle):
+    """More lanes than one block: the sweeps (the active lanes in order, then the stragglers
+    compacted) give every lane exactly the iterations and answer of its own unbatched solve,
+    also with idle lanes (non-finite targets, every third lane) among them."""
     k = direction_kernel(planar4, SolverOptions())
     targets = jnp.asarray(random_targets(planar4, 2500, seed=3))
+    if idle:
+        targets = targets.at[::3].set(jnp.nan)
     q0 = jax.random.uniform(jax.random.PRNGKey(0), (2500, 4), minval=-np.pi, maxval=np.pi)
     cs0 = jnp.concatenate([jnp.cos(q0), jnp.sin(q0)], 1)
     lam0 = jnp.zeros((2500, 2))
@@ -105,6 +109,7 @@ def test_solve_batch_equals_plain_vmap(planar4):
         np.testing.assert_array_equal(swept.status, plain.status)
         np.testing.assert_array_equal(swept.iterations, plain.iterations)
         np.testing.assert_allclose(swept.q, plain.q, atol=1e-12)
+    assert np.all((np.asarray(plain.status)[::3] == Status.NONFINITE) == idle)
 
 
 def test_direction_starts_equal_angle_starts(planar4):

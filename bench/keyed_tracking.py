@@ -3,8 +3,9 @@
     python bench/keyed_tracking.py --table T.npz [--points 500] [--strides 4,8,16,32]
         [--repeats 7]
 
-The trajectory is `coin-jax track`'s default knot for the table (a trefoil 0.55 of the reach
-ahead of the COIN centre, 0.05 of the reach in size; reach = the table's last radius / 0.95).
+The trajectory is `coin-jax track`'s default knot for the table (`tracking.default_knot`: a
+trefoil 0.55 of the reach ahead of the COIN centre, 0.05 of the reach in size; reach = the
+table's last radius / 0.95).
 Every mode is timed as `spatial.track` after its first (compiling) call, median of --repeats.
 coin mode solves every waypoint by COIN on its own; keyed mode at each stride is graded
 against it waypoint by waypoint: above coin's eta by more than REFERENCE_TOL (a missed global
@@ -36,8 +37,7 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args(argv)
     table = spatial.SpatialTable.load(args.table)
-    reach = float(table.radii[-1] / 0.95)
-    points = tracking.trefoil(args.points, table.centre, 0.55 * reach, 0.05 * reach)
+    points = tracking.default_knot(table, args.points)
     rows = []
     for mode, stride in [("coin", None), ("continuation", None)] + [
             ("keyed", int(s)) for s in args.strides.split(",")]:

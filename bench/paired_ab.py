@@ -64,9 +64,8 @@ def solver(package, kind: str, table_path: str):
 
 
 def target_pool(package, kind: str, table, count: int, seed: int):
-    if kind == "knot":  # `coin-jax track`'s default knot (cli/track.py)
-        reach = float(table.radii[-1] / 0.95)
-        return package.spatial.trefoil(count, table.centre, 0.55 * reach, 0.05 * reach)
+    if kind == "knot":
+        return package.spatial.tracking.default_knot(table, count)
     if kind == "planar":
         return np.asarray(package.planar.random_targets(table.arm, count, seed))
     limits = np.asarray(table.arm.joint_limits)

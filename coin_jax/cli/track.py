@@ -52,13 +52,13 @@ REFERENCE_SEED = 1  # the --check multistart draws other seeds than training (se
 
 
 def _points(args, centre, reach):
-    from ..spatial.tracking import TRAJECTORIES
+    from ..spatial.tracking import DISTANCE, SIZE, TRAJECTORIES
     from .tasks import read_tasks
 
     name = "trefoil" if args.trajectory == "knot" else args.trajectory
     if name in TRAJECTORIES:
-        distance = args.distance if args.distance is not None else 0.55 * reach
-        size = args.size if args.size is not None else 0.05 * reach
+        distance = args.distance if args.distance is not None else DISTANCE * reach
+        size = args.size if args.size is not None else SIZE * reach
         return TRAJECTORIES[name](args.points, centre, distance, size)
     if not Path(args.trajectory).is_file():
         raise ValueError(f"--trajectory: {args.trajectory!r} is neither knot, circle, line nor "
@@ -84,7 +84,7 @@ def run(args) -> None:
     from ..core.solution import Status
     from ..plotting import animate_spatial_tracking, plot_spatial_tracking
     from ..spatial import SpatialChain, multistart_solve
-    from ..spatial.tracking import KEY_STRIDE, summary, track
+    from ..spatial.tracking import KEY_STRIDE, summary, table_reach, track
 
     if not args.arm and not args.table:
         raise ValueError("--arm or --table is required")
@@ -104,8 +104,7 @@ def run(args) -> None:
     else:
         table = table_for(chain, args.table, args.samples, args.seeds)
     chain = table.arm
-    reach = float(table.radii[-1] / 0.95)
-    points = _points(args, table.centre, reach)
+    points = _points(args, table.centre, table_reach(table))
     out.mkdir(exist_ok=True)
     t0 = time.perf_counter()
     result = jax.block_until_ready(track(table, points, args.mode, stride=stride))

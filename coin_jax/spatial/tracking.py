@@ -71,6 +71,22 @@ def line(n_points: int, centre, distance: float, size: float):
 
 
 TRAJECTORIES = {"trefoil": trefoil, "circle": circle, "line": line}
+# `coin-jax track`'s built-in trajectories by default: the middle DISTANCE and the size SIZE
+# times the table's reach (`table_reach`) from its COIN centre
+DISTANCE, SIZE = 0.55, 0.05
+
+
+def table_reach(table: SpatialTable) -> float:
+    """The reach a table was trained for: its last radius is 0.95 of it
+    (`training.default_radii`)."""
+    return float(table.radii[-1] / 0.95)
+
+
+def default_knot(table: SpatialTable, n_points: int = 500):
+    """`coin-jax track`'s default trajectory for a table: `trefoil` of n_points waypoints,
+    DISTANCE and SIZE of its reach."""
+    reach = table_reach(table)
+    return trefoil(n_points, table.centre, DISTANCE * reach, SIZE * reach)
 
 
 class Track(NamedTuple):

@@ -5,7 +5,8 @@ angles. Modules, in the order data flows: `chain` (model), `urdf` (chains from U
 `problem` (FK, eta, Lagrangian and its closed-form derivatives), `newton` (KKT Newton within
 the joint limits, multistart), `geometry` (COIN centre, ray directions, the yaw + pitch turn),
 `atlas` (solved samples over the workspace, for chains without a COIN centre or with joint
-limits), `training` (rays or an atlas, and the `SpatialTable`), `coin` (the online solve and
+limits), `training` (rays or an atlas, and the `SpatialTable`), `top_map` (where a ray
+table's over-the-top turn is needed, learned at training), `coin` (the online solve and
 its fallback), `sharding` (the same over several devices), `tracking` (trajectories),
 `presets`. The names match `coin_jax.planar`'s:
 `train`, `coin_solve`, `solve_with_fallback`, `multistart_solve`, `SpatialTable.save` / `load`.

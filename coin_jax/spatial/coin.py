@@ -34,10 +34,13 @@ per target; two sets of 2,000 targets each):
 The default is the only configuration of fewer than 8 lanes at 100 % on both arms and both
 target sets (median 7 Newton iterations on spatial11, 8 with 3 rays); through its samples come
 an updated table's extra samples and, on a limited chain, postures inside the limits (the whole
-sweep: docs/spatial.md). On 600 targets (24 x 64 tables, rays ranked by angle alone) 6 rays
-(`sphere_directions(3, 4)`) with the 3 nearest and both turns also reached 100 %, but direct
-turns only 99.67 % (22 rays: 100 %), in a median 9 iterations against 6: more rays mainly buy
-margin and fewer iterations; training cost grows with K.
+sweep: docs/spatial.md). The over-the-top pair is needed on few targets, though, and costs
+about half of the iterations: a ray table learns at training where it is needed (`top_map`),
+and by default COIN turns over the top only there (`over_the_top=True`: everywhere). On 600
+targets (24 x 64 tables, rays ranked by angle alone) 6 rays (`sphere_directions(3, 4)`) with
+the 3 nearest and both turns also reached 100 %, but direct turns only 99.67 % (22 rays:
+100 %), in a median 9 iterations against 6: more rays mainly buy margin and fewer
+iterations; training cost grows with K.
 
 Every table also warm-starts from its nearest solved samples in task space (ray samples,
 atlas samples, extra samples; `atlas.neighbour_starts`), as they are: within the joint limits
@@ -48,6 +51,8 @@ local minima) before the multistart takes the targets where nothing converged.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -60,10 +65,12 @@ from ..core.selection import best_candidate, second_best
 from ..core.solution import Solution, SolverOptions
 from .atlas import improve_by_hops, neighbour_starts
 from .chain import SpatialChain
-from .geometry import pitch_circle, rotate_posture, turnable
+from .geometry import direction_cell, elevation_azimuth, pitch_circle, rotate_posture, turnable
 from .newton import BLOCK, check_targets, floor_array, multistart_solve, solve_lanes
 from .problem import TippingAxis, lateral_axis, multiplier_estimate
-from .training import SpatialTable, WarmStartData
+
+if TYPE_CHECKING:  # training learns its over-the-top map with COIN (`top_map`)
+    from .training import SpatialTable, WarmStartData
 
 METHODS = ("coin", "paper")
 DEFAULT_CANDIDATES = 2   # nearest rays tried per target, each turned directly and over the top
@@ -77,14 +84,16 @@ DEFAULT_NEIGHBOURS = {"rays": 2, "atlas": 8}
 
 
 def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=None,
-                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
+                n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool | None = None,
                 n_neighbours: int | None = None):
     """Warm starts for one target (3,), q0 (C, n) and lam0 (C, 3).
 
     Rays (Fig 7): the training postures at R = |P - c| of the n_candidates rays nearest to
-    the target's direction (by angle), each turned onto it (`rotate_posture`), directly and,
-    with `over_the_top`, also over the top; rays whose posture the turn cannot put exactly
-    on the target's direction (`turnable`) rank after all others; lam0 by least squares.
+    the target's direction (by angle), each turned onto it (`rotate_posture`), directly and
+    over the top: with `over_the_top` None where the table's map says (`data.top_cells`,
+    `top_map`; elsewhere those starts are NaN, lanes that cost no iterations), True always,
+    False never. Rays whose posture the turn cannot put exactly on the target's direction
+    (`turnable`) rank after all others; lam0 by least squares.
     Samples: the optima of the n_neighbours nearest samples with distinct postures, as they
     are, with their lam (`atlas.neighbour_starts`; default `DEFAULT_NEIGHBOURS` of the
     table's kind): within the limits, and in the basin of a target close by.
@@ -102,8 +111,7 @@ def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=N
         d = target - centre
         radius = jnp.linalg.norm(d)
         u = d / jnp.maximum(radius, jnp.finfo(radius.dtype).tiny)
-        beta = jnp.arctan2(u[1], jnp.hypot(u[0], u[2]))
-        gamma = jnp.arctan2(u[2], u[0])
+        beta, gamma = elevation_azimuth(u)
         q_rays = jax.vmap(lambda k: evaluate_fit(data.fits, radius, k)[:chain.n])(
             jnp.arange(n_rays))
         # ranked by each ray's nominal tip, centre + R d_k: no kinematics for the rays not taken
@@ -113,14 +121,18 @@ def warm_starts(chain: SpatialChain, data: WarmStartData, centre, target, axis=N
         nearest = jax.lax.top_k(data.directions @ u + 3.0 * exact,
                                 min(n_candidates, n_rays))[1]
         turn = jax.vmap(rotate_posture, (None, None, 0, None, None, None))
-        for flip in (False, True) if over_the_top else (False,):
-            q0.append(turn(chain, centre, q_rays[nearest], beta, gamma, flip))
-            lam0.append(jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0[-1], axis))
+        for flip in (False, True) if over_the_top is not False else (False,):
+            q = turn(chain, centre, q_rays[nearest], beta, gamma, flip)
+            if flip and over_the_top is None:
+                tried = data.top_cells[direction_cell(beta, gamma, data.top_cells.shape)]
+                q = jnp.where(tried, q, jnp.nan)
+            q0.append(q)
+            lam0.append(jax.vmap(multiplier_estimate, (None, 0, None))(chain, q, axis))
     return jnp.concatenate(q0), jnp.concatenate(lam0)
 
 
 def coin_lanes(chain, data: WarmStartData, centre, targets, options, axis,
-               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
+               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool | None = None,
                n_neighbours: int | None = None, floor=None) -> Solution:
     """Every warm start of every target (T, 3) (`warm_starts`, in blocks) solved as one
     compacted Newton batch, above `floor` where given: a Solution (T, C, ...)
@@ -132,7 +144,7 @@ def coin_lanes(chain, data: WarmStartData, centre, targets, options, axis,
 
 @jax.jit(static_argnames=("options", "n_candidates", "over_the_top", "n_neighbours"))
 def coin_batch(chain, data: WarmStartData, centre, targets, options, axis,
-               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool = True,
+               n_candidates: int = DEFAULT_CANDIDATES, over_the_top: bool | None = None,
                n_neighbours: int | None = None, floor=None):
     """`coin_lanes`, then the lowest-eta converged strict minimum per target
     (`best_candidate`)."""
@@ -151,22 +163,23 @@ def coin_minima(table: SpatialTable, targets, options: SolverOptions = SolverOpt
     """The default method's answer per target (T, 3), as `coin_solve`'s, and the best of its
     candidates' minima of another eta (a second family of optima, `selection.second_best`):
     (best, second, found (T,)), NumPy. Keyed tracking starts from both."""
-    data, _, _, axis, floor = coin_arguments(table, "coin", DEFAULT_CANDIDATES, axis, True, None)
+    data, _, _, axis, floor = coin_arguments(table, "coin", DEFAULT_CANDIDATES, axis, None, None)
     return chunked(lambda t: _coin_minima(table.arm, data, table.centre, t, options, axis, floor),
                    check_targets(targets), CHUNK, fill=np.nan)
 
 
 def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
                options: SolverOptions = SolverOptions(), n_candidates: int = DEFAULT_CANDIDATES,
-               axis: TippingAxis | None = None, over_the_top: bool = True,
+               axis: TippingAxis | None = None, over_the_top: bool | None = None,
                n_neighbours: int | None = None) -> Solution:
     """COIN for targets (T, 3) in the base frame: one jitted call per CHUNK targets (NumPy
     results; `core.batching.chunked` pads the last chunk, so large batches share one
     compiled shape).
 
     coin (default): every warm start of `warm_starts` (the n_candidates nearest rays turned
-        directly and over the top, and the n_neighbours nearest samples), all in one batch;
-        the lowest-eta converged minimum wins.
+        directly and over the top, the latter by default only where the table's map says,
+        and the n_neighbours nearest samples), all in one batch; the lowest-eta converged
+        minimum wins.
     paper: the x-axis ray alone (Fig 7's warm start), turned directly and over the top (ray
         tables only).
     A table trained with a floor (`table.floor`) is solved above it: every joint origin
@@ -199,7 +212,7 @@ def solve_with_fallback(table: SpatialTable, targets, *, method: str = "coin",
                         options: SolverOptions = SolverOptions(),
                         n_candidates: int = DEFAULT_CANDIDATES, fallback_seeds: int = FALLBACK_SEEDS,
                         seed: int = 0, progress: bool = False, axis: TippingAxis | None = None,
-                        over_the_top: bool = True, n_neighbours: int | None = None,
+                        over_the_top: bool | None = None, n_neighbours: int | None = None,
                         solver=None):
     """COIN, then seam hops of the answers at a wide joint's limit (`atlas.improve_by_hops`;
     not for method paper), then a small multistart (II.E) on the compacted batch of the

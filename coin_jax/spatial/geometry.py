@@ -76,6 +76,21 @@ def direction(elevation, azimuth):
                      np.cos(elevation) * np.sin(azimuth)], -1)
 
 
+def elevation_azimuth(u):
+    """(beta, gamma) of unit vectors u (..., 3): the inverse of `direction`."""
+    return jnp.arctan2(u[..., 1], jnp.hypot(u[..., 0], u[..., 2])), jnp.arctan2(u[..., 2],
+                                                                                u[..., 0])
+
+
+def direction_cell(elevation, azimuth, shape):
+    """(row, column) of the cell holding a direction on a grid of shape (E, A): E equal bands
+    of elevation over [-90, 90] deg, A of azimuth over [-180, 180] deg. Broadcasts."""
+    rows, columns = shape
+    row = jnp.floor((elevation / jnp.pi + 0.5) * rows).astype(jnp.int32)
+    column = jnp.floor((azimuth / (2 * jnp.pi) + 0.5) * columns).astype(jnp.int32)
+    return jnp.clip(row, 0, rows - 1), jnp.clip(column, 0, columns - 1)
+
+
 def sphere_directions(n_elevations: int = DEFAULT_ELEVATIONS,
                       n_azimuths: int = DEFAULT_AZIMUTHS) -> np.ndarray:
     """Training ray directions (K, 3): rings at n_elevations elevations evenly over

@@ -35,7 +35,7 @@ def _coin_sharded(targets, chain, data, centre, axis, floor, mesh, options, n_ca
 def coin_solve_sharded(table: SpatialTable, targets, *, method: str = "coin",
                        options: SolverOptions = SolverOptions(),
                        n_candidates: int = DEFAULT_CANDIDATES, axis: TippingAxis | None = None,
-                       over_the_top: bool = True, n_neighbours: int | None = None,
+                       over_the_top: bool | None = None, n_neighbours: int | None = None,
                        devices=None) -> Solution:
     """`spatial.coin_solve` over the tasks (T, 3) split across `devices` (default: all),
     CHUNK targets per device per call; NumPy arrays, equal task by task to `coin_solve`'s."""

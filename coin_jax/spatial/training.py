@@ -35,6 +35,7 @@ from .geometry import (X_AXIS, check_directions, coin_centre, has_coin_centre, p
                        sphere_directions)
 from .newton import floor_array, multistart_solve, newton_solve
 from .problem import lateral_axis
+from .top_map import CELLS, MAP_TARGETS, learn_top_cells
 
 SAME_ETA_TOL = 1e-6  # kg m: a continued sample this close to the multistart eta keeps the branch
 KINDS = ("rays", "atlas")
@@ -53,6 +54,7 @@ class WarmStartData(NamedTuple):
     samples: jax.Array          # (S, 3) every solved target: ray samples, atlas, extra samples
     sample_q: jax.Array         # (S, n) their optima
     sample_lam: jax.Array       # (S, 3)
+    top_cells: jax.Array        # (E, A) bool: directions whose over-the-top turn is tried
 
 
 @register(SpatialChain)
@@ -86,6 +88,9 @@ class SpatialTable:
     atlas_lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     atlas_eta: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     floor: float | None = None  # height y every joint origin was kept above; None: no floor
+    # (E, A) bool, target directions (elevation x azimuth cells about the centre) where COIN
+    # also tries the over-the-top turn (`top_map`); None: everywhere
+    top_cells: np.ndarray | None = None
 
     def __post_init__(self):
         for field in ("extra_q", "atlas_q"):
@@ -104,11 +109,13 @@ class SpatialTable:
         parts = [(rays, np.asarray(self.q)[found], np.asarray(self.lam)[found]),
                  (self.atlas_targets, self.atlas_q, self.atlas_lam),
                  (self.extra_targets, self.extra_q, self.extra_lam)]
+        # no map: every cell of the map's shape, so that both share one compiled program
+        top = np.ones(CELLS, bool) if self.top_cells is None else self.top_cells
         with jax.ensure_compile_time_eval():
             return WarmStartData(PolyFit(*(jnp.asarray(a) for a in self.fits)),
                                  jnp.asarray(self.directions),
                                  *(jnp.asarray(np.concatenate([np.asarray(p[i]) for p in parts]))
-                                   for i in range(3)))
+                                   for i in range(3)), jnp.asarray(top))
 
     def paper_fit(self) -> WarmStartData:
         """Ray 0 alone and no samples: the paper's one-axis warm start (ray tables only)."""
@@ -117,7 +124,8 @@ class SpatialTable:
                              "training axis); this one is an atlas")
         data = self.device
         return WarmStartData(PolyFit(*(a[:1] for a in data.fits)), data.directions[:1],
-                             data.samples[:0], data.sample_q[:0], data.sample_lam[:0])
+                             data.samples[:0], data.sample_q[:0], data.sample_lam[:0],
+                             jnp.ones_like(data.top_cells))
 
     def describe(self) -> str:
         """One line on what the table holds (the CLI prints it)."""
@@ -126,10 +134,12 @@ class SpatialTable:
             return (f"an atlas of {len(self.atlas_eta)} optimal postures ({self.n_seeds} "
                     f"seeds each, then neighbour rounds) over the workspace{floor}")
         residual = float(np.max(np.asarray(self.fits.residual)[..., :self.arm.n]))
+        top = "over the top everywhere" if self.top_cells is None else \
+            f"over the top in {int(np.sum(self.top_cells))} of {np.size(self.top_cells)} cells"
         return (f"{len(self.radii)} samples x {self.n_seeds} seeds on {len(self.directions)} "
                 f"rays from the COIN centre {np.round(self.centre, 4).tolist()}, "
                 f"R = {self.radii[0]:.3f}...{self.radii[-1]:.3f} m, {int(np.sum(self.jumps))} "
-                f"family jumps{floor}; max fit residual q {residual:.2e} rad")
+                f"family jumps{floor}; max fit residual q {residual:.2e} rad; {top}")
 
     def with_extra_samples(self, targets, q, lam) -> "SpatialTable":
         """A table that also remembers these solved targets (T, 3), postures (T, n) and
@@ -173,6 +183,11 @@ class SpatialTable:
         if (self.kind == "atlas") != (a > 0) or (self.kind == "rays") != (len(self.directions) > 0):
             raise ValueError(f"a {self.kind} table needs its own samples ({a} atlas samples, "
                              f"{len(self.directions)} rays)")
+        top = self.top_cells
+        if top is not None and (np.ndim(top) != 2 or np.asarray(top).dtype != bool
+                                or 0 in np.shape(top)):
+            raise ValueError(f"top_cells: expected a 2-D bool array or None, got "
+                             f"{np.asarray(top).dtype} of shape {np.shape(top)}")
         if np.shape(self.centre) != (3,):
             raise ValueError(f"centre: expected shape (3,), got {np.shape(self.centre)}")
         if np.shape(self.q)[-1:] != (n,) or np.shape(self.lam)[-1:] != (3,):
@@ -250,12 +265,14 @@ def training_defaults(chain: SpatialChain, kind: str | None = None,
 
 def train(chain: SpatialChain, *, kind: str | None = None, n_samples: int | None = None,
           n_seeds: int | None = None, degree: int = 10, seed: int = 0, progress: bool = False,
-          radii=None, directions=None, floor: float | None = None) -> SpatialTable:
+          radii=None, directions=None, floor: float | None = None,
+          map_targets: int | None = None) -> SpatialTable:
     """Train a table of `kind` (default `default_kind`): "rays" (`train_rays`: n_samples
-    radii per ray, `radii` and `directions` as there) or "atlas" (`train_atlas`: n_samples
-    targets). Defaults of n_samples and n_seeds per kind: `DEFAULTS`. With `floor` (a height
-    y in the base frame) every sample keeps its joint origins above that plane, and the table
-    remembers it: `coin.coin_solve` solves above it too. `progress` reports on stderr."""
+    radii per ray, `radii`, `directions` and `map_targets` as there, map_targets None:
+    `top_map.MAP_TARGETS`) or "atlas" (`train_atlas`: n_samples targets). Defaults of
+    n_samples and n_seeds per kind: `DEFAULTS`. With `floor` (a height y in the base frame)
+    every sample keeps its joint origins above that plane, and the table remembers it:
+    `coin.coin_solve` solves above it too. `progress` reports on stderr."""
     floor = check_floor(floor)
     kind = kind or default_kind(chain, floor)
     if kind not in KINDS:
@@ -263,12 +280,13 @@ def train(chain: SpatialChain, *, kind: str | None = None, n_samples: int | None
     samples, seeds = DEFAULTS[kind]
     samples, seeds = n_samples or samples, n_seeds or seeds
     if kind == "atlas":
-        if radii is not None or directions is not None:
-            raise ValueError("radii, directions: only for a table of kind 'rays'")
+        if radii is not None or directions is not None or map_targets is not None:
+            raise ValueError("radii, directions, map_targets: only for a table of kind 'rays'")
         return train_atlas(chain, n_samples=samples, n_seeds=seeds, seed=seed,
                            progress=progress, floor=floor)
     return train_rays(chain, n_samples=samples, n_seeds=seeds, degree=degree, seed=seed,
-                      progress=progress, radii=radii, directions=directions, floor=floor)
+                      progress=progress, radii=radii, directions=directions, floor=floor,
+                      map_targets=MAP_TARGETS if map_targets is None else map_targets)
 
 
 def check_floor(floor) -> float | None:
@@ -318,10 +336,13 @@ def _no_fits(n: int, degree: int) -> PolyFit:
 
 def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
                degree: int = 10, seed: int = 0, progress: bool = False, radii=None,
-               directions=None, floor: float | None = None) -> SpatialTable:
+               directions=None, floor: float | None = None,
+               map_targets: int = MAP_TARGETS) -> SpatialTable:
     """Train along rays from the COIN centre (eq 19): multistart at every radius of every ray
     (one batched call), then continuation along each ray keeps the branch wherever it reaches
-    the multistart optimum; jumps split each ray's piecewise fit (`core.fits`).
+    the multistart optimum; jumps split each ray's piecewise fit (`core.fits`). Then COIN
+    itself learns where the over-the-top turn is needed from map_targets random targets
+    (`top_map`; 0: no map, the turn is tried everywhere).
 
     directions: (K, 3), ray 0 the x-axis; default `sphere_directions()` (22 rays);
     `X_AXIS` is the paper's single ray. Outermost radii where no ray has a strict minimum
@@ -329,6 +350,8 @@ def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
     minima; ValueError if the x-axis has fewer than two. Above `floor` where given (rays
     into the floor end where their samples do). `progress` shows a bar on stderr."""
     floor = check_floor(floor)
+    if map_targets < 0:
+        raise ValueError(f"map_targets: expected >= 0, got {map_targets}")
     centre = coin_centre(chain)
     directions = sphere_directions() if directions is None else check_directions(directions)
     radii = default_radii(chain, n_samples) if radii is None else np.asarray(radii, dtype=float)
@@ -359,5 +382,9 @@ def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 128,
         fit, starts = fit_piecewise(radii[ok], np.concatenate([q[k, ok], lam[k, ok]], 1), degree)
         fits.append(fit)
         jumps[k, ok[starts]] = True
-    return SpatialTable(chain, centre, radii, q, lam, eta, jumps, stack_fits(fits), n_seeds,
-                        directions[rays], floor=floor)
+    table = SpatialTable(chain, centre, radii, q, lam, eta, jumps, stack_fits(fits), n_seeds,
+                         directions[rays], floor=floor)
+    if not map_targets:
+        return table
+    return dataclasses.replace(table, top_cells=learn_top_cells(table, map_targets, seed,
+                                                                progress))

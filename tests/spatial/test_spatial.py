@@ -27,9 +27,11 @@ def arm11():
 
 @pytest.fixture(scope="module")
 def table11(arm11):
-    # 6 rays (the horizon ring and the poles) instead of the default 22: the targets here are
-    # in front of the arm, and the test budget is small (the 22-ray default: bench/)
-    return sp.train(arm11, n_samples=16, n_seeds=24, directions=sp.sphere_directions(3, 4))
+    # 6 rays (the horizon ring and the poles) instead of the default 22, and an over-the-top
+    # map from 2,000 targets instead of 10,000: the targets here are in front of the arm, and
+    # the test budget is small (the defaults: bench/)
+    return sp.train(arm11, n_samples=16, n_seeds=24, directions=sp.sphere_directions(3, 4),
+                    map_targets=2000)
 
 
 def _skew(v):

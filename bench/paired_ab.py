@@ -3,12 +3,14 @@
     python bench/paired_ab.py REF --kind spatial --table T.npz [--targets 1] [--pairs 200]
     python bench/paired_ab.py REF --kind planar  --table T.npz [--targets 100000] [--pairs 10]
     python bench/paired_ab.py REF --kind knot    --table T.npz [--targets 500] [--pairs 20]
+    ... [--new-table T2.npz]
 
 On a shared machine the same program can run 2x slower an hour later (docs/design.md,
 pitfalls), so figures from separate runs cannot tell a 10 % change from the drift. Here REF
 (a commit or branch of this repository) has its `coin_jax` package extracted by `git archive`
 into a temporary directory as `coin_jax_ref` and imported beside the working tree's
-`coin_jax`. Both load the table and solve the same targets through `coin_solve` (a first
+`coin_jax`. Both load the table (the new side `--new-table` where given: a change that a
+table carries, trained again by the new code; REF's loader may not read its fields) and solve the same targets through `coin_solve` (a first
 call each compiles, untimed); then pair k times one call of each, old first for even k and
 new first for odd k, on the k-th slice of a pool of targets, and keeps the ratio new / old.
 Printed: both sides' median and min per task, the pairs' median ratio with its interquartile
@@ -89,6 +91,7 @@ def main(argv=None):
     parser.add_argument("ref", help="the commit or branch to compare against")
     parser.add_argument("--kind", choices=("spatial", "planar", "knot"), required=True)
     parser.add_argument("--table", required=True, help="a saved table both versions load")
+    parser.add_argument("--new-table", help="the new side's table instead (default --table)")
     parser.add_argument("--targets", type=int, default=1, help="targets per call")
     parser.add_argument("--pairs", type=int, default=50)
     parser.add_argument("--seed", type=int, default=5)
@@ -101,7 +104,7 @@ def main(argv=None):
     import coin_jax
     with tempfile.TemporaryDirectory() as tmp:
         sides = {"old": solver(import_ref(args.ref, Path(tmp)), args.kind, args.table),
-                 "new": solver(coin_jax, args.kind, args.table)}
+                 "new": solver(coin_jax, args.kind, args.new_table or args.table)}
         pool = target_pool(coin_jax, args.kind, sides["new"][0], args.targets * (
             1 if args.kind == "knot" else min(args.pairs, 8)), args.seed)
         first = {}

@@ -96,3 +96,31 @@ def test_keyed_tracking_script_grades_every_mode_against_coin(turntable4_table):
     assert set(rows) == {"coin", "continuation", "keyed, stride 4", "keyed, stride 8"}
     assert [int(x) for x in rows["coin"][2:4]] == [0, 0]
     assert all(float(r[0]) > 0 for r in rows.values())
+
+
+@pytest.mark.slow
+def test_top_map_script_rebuilds_the_tables_own_map(turntable4_table, tmp_path):
+    """bench/top_map.py learns the map of the default size, grid and growth exactly as
+    training did (the table's own map), and grades every configuration it is given; an atlas
+    table is a one-line error."""
+    script = [sys.executable, str(REPO / "bench" / "top_map.py")]
+    run = subprocess.run(script + ["--table", str(turntable4_table), "--map-targets", "500",
+                                   "10000", "--cells", "18x24", "9x12", "--held-out", "300"],
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr
+    assert "the table's own map equals the row of 10000 targets and 18x24 cells: yes" \
+        in run.stdout
+    rows = [line.split("|")[1:-1] for line in run.stdout.splitlines()
+            if line.startswith("| ") and not line.startswith("| map")]
+    assert [(int(r[0]), r[2].strip()) for r in rows] == [
+        (500, "18x24"), (500, "9x12"), (10000, "18x24"), (10000, "9x12")]
+    for r in rows:
+        before, after = (float(x) for x in r[7].split("->"))
+        assert after <= before  # the map only removes lanes
+    from coin_jax import spatial
+    atlas = tmp_path / "atlas.npz"
+    spatial.train(spatial.spatial_presets()["turntable4"], kind="atlas", n_samples=16,
+                  n_seeds=4).save(atlas)
+    bad = subprocess.run(script + ["--table", str(atlas)], capture_output=True, text=True,
+                         timeout=600)
+    assert bad.returncode == 2 and "is an atlas" in bad.stderr.strip().splitlines()[-1]

@@ -207,7 +207,7 @@ def main(argv=None):
         else:
             log("training a small spatial11 table (16 radii x 32 seeds per ray) ...")
             table = spatial.train(spatial.spatial11(), n_samples=16, n_seeds=32)
-        data, n_cand, over, axis, floor = coin_arguments(table, "coin", 2, None, True, None)
+        data, n_cand, over, axis, floor = coin_arguments(table, "coin", 2, None, None, None)
         targets = spatial.random_targets(table.arm, args.targets, seed=1)
         options = SolverOptions()
         jitted = jax.jit(lambda t: coin_batch(table.arm, data, table.centre, t, options, axis,

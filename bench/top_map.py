@@ -47,7 +47,9 @@ def main(argv=None):
     p.add_argument("--table", required=True, help="a ray table (TABLE.npz)")
     p.add_argument("--map-targets", type=int, nargs="+", default=[5000, 10000])
     p.add_argument("--cells", type=cell_grid, nargs="+", default=[(18, 24), (36, 24), (18, 12)])
-    p.add_argument("--grow", type=int, nargs="+", default=[1], help="rings added around wins")
+    p.add_argument("--grow", type=int, nargs="+", default=[1],
+                   help="rings of cells added around the marked ones")
+    p.add_argument("--train-seed", type=int, default=0, help="the table's training seed")
     p.add_argument("--held-out", type=int, default=14000)
     p.add_argument("--target-seed", type=int, default=1)
     p.add_argument("--json", metavar="OUT")
@@ -69,7 +71,7 @@ def main(argv=None):
     n_top = top_map.top_lanes(table)
     needed = {}  # map size -> (map targets, where the pair was needed)
     for m in sorted(set(args.map_targets)):
-        map_t = top_map.map_targets(table, m)
+        map_t = top_map.map_targets(table, m, args.train_seed)
         start = time.perf_counter()
         needed[m] = map_t, top_map.top_needed(table, map_t, progress=True)
         log(f"{m} map targets in {time.perf_counter() - start:.1f} s")

@@ -114,9 +114,9 @@ def test_top_map_script_rebuilds_the_tables_own_map(turntable4_table, tmp_path):
             if line.startswith("| ") and not line.startswith("| map")]
     assert [(int(r[0]), r[2].strip()) for r in rows] == [
         (500, "18x24"), (500, "9x12"), (10000, "18x24"), (10000, "9x12")]
-    for r in rows:
-        before, after = (float(x) for x in r[7].split("->"))
-        assert after <= before  # the map only removes lanes
+    default = rows[2]  # the table's own map: it skips some over-the-top lanes, not all
+    before, after = (float(x) for x in default[7].split("->"))
+    assert 0 < float(default[6].strip(" %")) < 100 and after < before
     from coin_jax import spatial
     atlas = tmp_path / "atlas.npz"
     spatial.train(spatial.spatial_presets()["turntable4"], kind="atlas", n_samples=16,

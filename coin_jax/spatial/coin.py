@@ -179,7 +179,11 @@ def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
     coin (default): every warm start of `warm_starts` (the n_candidates nearest rays turned
         directly and over the top, the latter by default only where the table's map says,
         and the n_neighbours nearest samples), all in one batch; the lowest-eta converged
-        minimum wins.
+        minimum wins. The map (`top_map`) was learned for the default n_candidates, the
+        lateral axis and the table's arm as trained: other candidates or an axis turn over
+        the top everywhere. With a payload (`tip_force`) the map kept every target's best on
+        spatial11 (2 and 5 kg at the tip, 0 of 2,000 random targets lost it, docs/spatial.md);
+        over_the_top=True turns everywhere.
     paper: the x-axis ray alone (Fig 7's warm start), turned directly and over the top (ray
         tables only).
     A table trained with a floor (`table.floor`) is solved above it: every joint origin
@@ -195,14 +199,22 @@ def coin_solve(table: SpatialTable, targets, *, method: str = "coin",
 def coin_arguments(table: SpatialTable, method, n_candidates, axis, over_the_top, n_neighbours):
     """`coin_solve`'s checks (ValueError naming the argument), and what `coin_batch` takes
     besides chain, centre, targets and options: (data, n_candidates, over_the_top, axis,
-    floor) for `method`."""
+    floor) for `method`; over_the_top None (the table's map) becomes True with candidates or
+    an axis the map was not learned for."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     if n_candidates < 1:
         raise ValueError(f"n_candidates: expected >= 1, got {n_candidates}")
     if n_neighbours is not None and n_neighbours < 0:
         raise ValueError(f"n_neighbours: expected >= 0, got {n_neighbours}")
+    if over_the_top not in (None, True, False):  # numpy bools too; a jit's static argument
+        raise ValueError(f"over_the_top: expected None, True or False, got {over_the_top!r}")
     axis = lateral_axis() if axis is None else axis
+    # the map was learned for the default candidates about the lateral axis (`top_map`)
+    lateral = all(np.array_equal(np.asarray(a), b) for a, b in zip(axis, lateral_axis()))
+    if over_the_top is None and (n_candidates != DEFAULT_CANDIDATES or not lateral):
+        over_the_top = True
+    over_the_top = over_the_top if over_the_top is None else bool(over_the_top)
     if method == "paper":  # the x-axis ray alone, turned directly and over the top
         return table.paper_fit(), 1, True, axis, floor_array(table.floor)
     return table.device, n_candidates, over_the_top, axis, floor_array(table.floor)

@@ -19,8 +19,8 @@ hide the cells around it, and spatial11 lost 1 of 2,000 random targets that way.
 Measured on the default tables of spatial11 and turntable4 (`python bench/top_map.py`,
 docs/spatial.md, "The over-the-top map"): with 10,000 map targets and 10 x 15 degree cells
 every one of 40,000 held-out random targets per arm kept the best of its six lanes, the pair
-ran on 29-30 % of them, and a target's lanes took 32-36 % fewer Newton iterations; with
-5,000 map targets or 5-degree bands 1 of 20,000 lost it.
+ran on 29-30 % of them, and a target's lanes took 32-36 % fewer Newton iterations; from
+5,000 map targets 1-2 of 20,000 spatial11 targets lost it, with 5 x 15 degree cells 0-1.
 """
 
 from __future__ import annotations

@@ -31,7 +31,9 @@ def table(chain):
 
 @pytest.fixture(scope="module")
 def one_ray(chain):
-    return sp.train(chain, n_samples=N_SAMPLES, n_seeds=N_SEEDS, directions=sp.X_AXIS)
+    """The paper's one-ray training, turned both ways everywhere (no over-the-top map)."""
+    return sp.train(chain, n_samples=N_SAMPLES, n_seeds=N_SEEDS, directions=sp.X_AXIS,
+                    map_targets=0)
 
 
 @pytest.fixture(scope="module")

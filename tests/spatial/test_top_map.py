@@ -98,3 +98,15 @@ def test_map_options_and_files(table, tmp_path):
     assert "over the top everywhere" in plain.describe()
     with pytest.raises(ValueError, match="top_cells: expected a 2-D bool array"):
         dataclasses.replace(table, top_cells=np.ones(5)).check()
+
+
+def test_the_map_serves_only_what_it_was_learned_for(table):
+    """The default candidates about the lateral axis; other settings turn everywhere."""
+    def resolved(n_candidates=2, axis=None, over_the_top=None):
+        return coin.coin_arguments(table, "coin", n_candidates, axis, over_the_top, None)[2]
+    assert resolved() is None and resolved(axis=sp.lateral_axis()) is None
+    assert resolved(n_candidates=3) is True
+    assert resolved(axis=sp.TippingAxis(np.zeros(3), np.array([1.0, 0.0, 0.0]))) is True
+    assert resolved(over_the_top=np.False_) is False  # numpy bools become Python's
+    with pytest.raises(ValueError, match="over_the_top: expected None, True or False"):
+        resolved(over_the_top="yes")

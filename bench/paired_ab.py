@@ -10,9 +10,10 @@ pitfalls), so figures from separate runs cannot tell a 10 % change from the drif
 (a commit or branch of this repository) has its `coin_jax` package extracted by `git archive`
 into a temporary directory as `coin_jax_ref` and imported beside the working tree's
 `coin_jax`. Both load the table (the new side `--new-table` where given: a change that a
-table carries, trained again by the new code; REF's loader may not read its fields) and solve the same targets through `coin_solve` (a first
-call each compiles, untimed); then pair k times one call of each, old first for even k and
-new first for odd k, on the k-th slice of a pool of targets, and keeps the ratio new / old.
+table carries, trained again by the new code; REF's loader may not read its fields) and
+solve the same targets through `coin_solve` (a first call each compiles, untimed); then pair
+k times one call of each, old first for even k and new first for odd k, on the k-th slice of
+a pool of targets, and keeps the ratio new / old.
 Printed: both sides' median and min per task, the pairs' median ratio with its interquartile
 range, and whether the answers agree (statuses, iterations, eta where both converged).
 Spatial targets: `spatial.random_targets`, or on a chain with finite joint limits postures

@@ -9,10 +9,10 @@ and held-out targets (`spatial.random_targets`: the band of bench/spatial_global
 `--target-seed`) from every one of COIN's default starts, over the top everywhere
 (`spatial.coin.coin_lanes`). Then for each M, cell grid and growth: the map training would
 learn (`top_map.top_cells`), and on the held-out targets how many lose the best of all their
-lanes (the best of the lanes the map keeps is higher by more than 1e-6 kg m, or none
-converged), the share of targets whose over-the-top pair still runs, Newton iterations per
-target summed over its lanes, and its slowest lane (what one target waits for); and whether
-the table's own map is the one of the default size, grid and growth. Progress on stderr; a
+lanes (the best of the lanes the map keeps is higher by more than `REFERENCE_TOL`, 1e-6 kg
+m, or none converged), the share of targets whose over-the-top pair still runs, Newton
+iterations per target summed over its lanes, and its slowest lane (what one target waits
+for); and whether the table's own map is the one of the default size, grid and growth. Progress on stderr; a
 Markdown table on stdout.
 """
 
@@ -59,6 +59,7 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)
     from coin_jax import SolverOptions, Status, spatial
     from coin_jax.core.batching import chunked
+    from coin_jax.core.selection import REFERENCE_TOL
     from coin_jax.spatial import coin, top_map
     try:
         table = spatial.SpatialTable.load(args.table)
@@ -98,7 +99,7 @@ def main(argv=None):
             run = np.ones(eta.shape, bool)
             run[:, -n_top:] = tried[:, None]
             kept = np.where(run, eta, np.inf).min(1)
-            lost = np.isfinite(best) & ~(kept <= best + 1e-6)
+            lost = np.isfinite(best) & ~(kept <= best + REFERENCE_TOL)
             rows.append({"map_targets": m, "needed": int(need.sum()),
                          "cells": f"{cells[0]}x{cells[1]}", "grow": grow,
                          "marked": int(cells_map.sum()), "lost": int(lost.sum()),

@@ -77,7 +77,7 @@ def direction(elevation, azimuth):
 
 
 def elevation_azimuth(u):
-    """(beta, gamma) of unit vectors u (..., 3): the inverse of `direction`."""
+    """(beta, gamma) of vectors u (..., 3), of any length: the inverse of `direction`."""
     return jnp.arctan2(u[..., 1], jnp.hypot(u[..., 0], u[..., 2])), jnp.arctan2(u[..., 2],
                                                                                 u[..., 0])
 

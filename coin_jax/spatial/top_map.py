@@ -7,13 +7,13 @@ far from where it was trained), yet the best of all six needs it on few targets:
 random spatial11 targets, 59 of turntable4's, in a few clusters of directions and radii.
 Nothing at solve time tells those targets apart (the other four lanes mostly agree on a
 worse minimum), so training learns where they are from COIN itself: MAP_TARGETS random
-targets over the training band, each solved from its nearest rays turned both ways; the cells of an elevation x
-azimuth grid about the COIN centre (`geometry.direction_cell`) where the pair reached a lower
-minimum than the same rays turned directly are marked, and grown by GROW rings of cells.
-Online, the pair runs only in marked cells. The samples take no part in the mark, so the
-extra samples a table learns online (`SpatialTable.with_extra_samples`) leave its map as
-valid as it was. Marking where the pair beat every other start
-instead (its wins) marks a sparser set: the samples that happen to reach the pair's minimum
+targets over the training band, each solved from its nearest rays turned both ways; the
+cells of an elevation x azimuth grid about the COIN centre (`geometry.direction_cell`) where
+the pair reached a lower minimum than the same rays turned directly are marked, and grown by
+GROW rings of cells. Online, the pair runs only in marked cells. The samples take no part in
+the mark, so the extra samples a table learns online (`SpatialTable.with_extra_samples`)
+leave its map as valid as it was. Marking where the pair beat every other start instead
+(its wins) marks a sparser set: the samples that happen to reach the pair's minimum
 hide the cells around it, and spatial11 lost 1 of 2,000 random targets that way.
 
 Measured on the default tables of spatial11 and turntable4 (`python bench/top_map.py`,
@@ -92,9 +92,7 @@ def learn_top_cells(table: SpatialTable, n_targets: int = MAP_TARGETS, seed: int
 def cells_of(centre, targets, shape=CELLS):
     """(rows, columns) of the cells (`geometry.direction_cell`) of targets (T, 3) seen from
     the COIN centre, NumPy."""
-    d = np.asarray(targets) - centre
-    cell = direction_cell(*elevation_azimuth(d / np.linalg.norm(d, axis=1, keepdims=True)),
-                          shape)
+    cell = direction_cell(*elevation_azimuth(np.asarray(targets) - centre), shape)
     return tuple(np.asarray(i) for i in cell)
 
 

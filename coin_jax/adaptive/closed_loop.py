@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.angles import wrap_angle
-from ..core.solution import SolverOptions, Status
+from ..core.solution import COLD_MU0, SolverOptions, Status
 from ..planar.arm import PlanarArm
 from ..planar.kinematics import com_positions, forward_kinematics
 from ..planar.multistart import multistart_solve
@@ -40,7 +40,8 @@ from .stability import (arm_moment, balancing_displacement, base_inertial_moment
                         second_difference, stability_margin, wrench_moment)
 
 # Newton inside the loop: continuation needs few iterations; the cap bounds a vmapped lane.
-LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=12, max_step=0.5)
+# the barrier of its measurements (docs): the warm WARM_MU0 is not measured in the loop
+LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=12, max_step=0.5, mu0=COLD_MU0)
 
 
 @dataclasses.dataclass(frozen=True)

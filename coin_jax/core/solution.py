@@ -43,6 +43,13 @@ class Solution(NamedTuple):
     residual: jax.Array     # (...,) scaled KKT residual at q
 
 
+# the interior point's initial barrier (x moment_scale) from a warm start and from a random
+# one. On the Franka Panda's atlas (two sets of 1,000 random targets, a 512-seed reference)
+# COIN's answers took 9.8 -> 7.7 iterations from WARM_MU0 instead of COLD_MU0 and reached the
+# reference on as many targets or more (docs/limits.md)
+WARM_MU0, COLD_MU0 = 1e-6, 1e-2
+
+
 @dataclasses.dataclass(frozen=True)
 class SolverOptions:
     """Newton settings (static: hashable, part of the compiled function's identity).
@@ -59,6 +66,9 @@ class SolverOptions:
     mu0, margin: the interior point used wherever an arm has joint limits (or a spatial one
         a floor): the initial barrier parameter (relative to the moment scale) and how far
         starts are moved inside their limits (at least min(margin, (hi - lo) / 4) rad).
+        A COIN warm start, a trained optimum of a target nearby, begins near the end of the
+        central path, so the barrier starts small there (WARM_MU0, the default); starts
+        far from it (the multistart's random seeds) begin at COLD_MU0, in their options.
     barrier_max_iter: the planar interior point's iteration cap (the barrier path needs more
         steps than plain Newton: planar4 within +-2.2 rad converges on 97.8 % of 1,000
         targets in 30 iterations, 99.5 % in 80); the spatial one uses max_iter.
@@ -68,12 +78,12 @@ class SolverOptions:
     max_iter: int = 30
     max_step: float = 0.5
     inertia_correction: bool = True
-    mu0: float = 1e-2
+    mu0: float = WARM_MU0
     margin: float = 1e-2
     barrier_max_iter: int = 80
 
 
-MULTISTART_OPTIONS = SolverOptions(tol=1e-10, max_iter=60, max_step=0.5)
+MULTISTART_OPTIONS = SolverOptions(tol=1e-10, max_iter=60, max_step=0.5, mu0=COLD_MU0)
 
 
 def classify(valid_input, reachable, finite_iterate, singular, converged, minimum):

@@ -38,7 +38,7 @@ from ..adaptive.stability import GRAVITY, second_difference
 from ..core.angles import wrap_angle
 from ..core.batching import rarely
 from ..core.interior import free_joints, halve_until
-from ..core.solution import SolverOptions, Status
+from ..core.solution import COLD_MU0, SolverOptions, Status
 from ..spatial.chain import SpatialChain
 from ..spatial.newton import multistart_solve, newton_solve
 from ..spatial.problem import (com_positions, forward_kinematics, joint_frames, joint_heights,
@@ -50,7 +50,8 @@ from .support import (UP, SupportPolygon, edge_axes, edge_moments, margin_shift,
 # iterations for TIAGo's arm at a shoulder limit, so 12 (enough without limits) is not. A
 # larger cap (80) lets an update wander to another branch of optima, a jump of the posture
 # whose finite-difference inertial loads are spurious: a failed update holds the posture
-LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=30, max_step=0.5)
+# the barrier of its measurements (docs): the warm WARM_MU0 is not measured in the loop
+LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=30, max_step=0.5, mu0=COLD_MU0)
 MAX_JOINT_STEP = float("inf")
 
 

@@ -46,7 +46,7 @@ import jax.numpy as jnp
 from ..core.angles import wrap_angle
 from ..core.interior import (boundary_tau, clip_multipliers, fraction_to_boundary, free_joints,
                              halve_until, next_barrier)
-from ..core.solution import SolverOptions, Status, all_finite, classify
+from ..core.solution import COLD_MU0, SolverOptions, Status, all_finite, classify
 from ..spatial.chain import SpatialChain
 from ..spatial.newton import (INERTIA_SHIFT, SINGULAR_TOL, STRICT_MIN, floor_array,
                               into_limits, multistart_seeds, tangent_min_eig)
@@ -54,7 +54,7 @@ from ..spatial.problem import (forward_kinematics, joint_heights, moment_scale, 
                               tilting_moment)
 from .support import SupportPolygon, edge_axes
 
-MAXMIN_OPTIONS = SolverOptions(tol=1e-10, max_iter=100, max_step=0.5)
+MAXMIN_OPTIONS = SolverOptions(tol=1e-10, max_iter=100, max_step=0.5, mu0=COLD_MU0)
 START_GAP = 1e-2    # t starts this far (x moment_scale) below the smallest margin of the start
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from coin_jax import spatial as sp
 from coin_jax import Solution, SolverOptions, Status, wrap_angle
-from coin_jax.core.solution import MULTISTART_OPTIONS
+from coin_jax.core.solution import COLD_MU0, MULTISTART_OPTIONS
 from coin_jax.core.interior import (MU_DECREASE as _MU_DECREASE, MU_POWER as _MU_POWER,
                                     MU_SOLVED as _MU_SOLVED, Z_SPREAD as _Z_SPREAD, into_box)
 from coin_jax.core.interior import fraction_to_boundary as _fraction_to_boundary
@@ -31,7 +31,10 @@ FD_STEP = 1e-5          # rad
 H_TOL = 1e-9            # m: |h| at a converged task
 EIG_TOL = 1e-12         # x max |entry|: `_min_eig` against eigvalsh
 LANES = 24              # tasks per batch: one compiled shape per joint count
-OPTIONS = SolverOptions(tol=1e-10, max_iter=40, max_step=0.5)
+# random and perturbed starts, so the multistart's barrier: from WARM_MU0 one far start of n = 4
+# presses into its limits until the dense step overflows (nonfinite), where ours refuses that
+# step (singular, the module doc of spatial/newton.py)
+OPTIONS = SolverOptions(tol=1e-10, max_iter=40, max_step=0.5, mu0=COLD_MU0)
 NAME = "random"         # one name: names are static pytree metadata
 
 
@@ -146,7 +149,7 @@ def reference_solve(chain, target, q0, lam0, options=OPTIONS):
     lam = jnp.where(finite, lam0, 0.0)
     b, mask = bounds
     slack = _ref_slack(q, b, mask)
-    mu_rel = jnp.asarray(SolverOptions.mu0, q.dtype)
+    mu_rel = jnp.asarray(options.mu0, q.dtype)
     z = jnp.where(mask, mu_rel * sp.moment_scale(chain)[0] / slack, 0.0)
     grad, _, h, _ = _ref_derivatives(chain, q, lam, target, axis)
     st = (q, lam, z, mu_rel, _ref_errors(chain, grad, h, z, slack, mask, 0.0), jnp.asarray(0),

@@ -14,14 +14,19 @@ import dataclasses
 
 import jax.numpy as jnp
 
-from .solution import SolverOptions
+from .solution import COLD_MU0, SolverOptions
 
 FLOAT32_TOL = 1e-6
+# the interior point's initial barrier in float32, at least: from the warm WARM_MU0 the
+# fraction-to-boundary rule (tau = 1 - mu) let slacks shrink below float32's resolution of
+# the angles, and 110 of the Franka Panda's 1,000 atlas targets ended singular (6 from 1e-2)
+FLOAT32_MU0 = COLD_MU0
 
 
 def float32_options(options: SolverOptions = SolverOptions()) -> SolverOptions:
-    """`options` with a tolerance that float32 iterates reach."""
-    return dataclasses.replace(options, tol=FLOAT32_TOL)
+    """`options` with a tolerance that float32 iterates reach, and an initial barrier of at
+    least FLOAT32_MU0."""
+    return dataclasses.replace(options, tol=FLOAT32_TOL, mu0=max(options.mu0, FLOAT32_MU0))
 
 
 def options_for_dtype(dtype, options: SolverOptions = SolverOptions()) -> SolverOptions:

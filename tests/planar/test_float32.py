@@ -7,7 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from coin_jax import Status, TrainingTable, coin_solve, constraint
-from coin_jax.core.precision import FLOAT32_TOL, float32_options, options_for_dtype
+from coin_jax.core.precision import (FLOAT32_MU0, FLOAT32_TOL, float32_options,
+                                    options_for_dtype)
+from coin_jax.core.solution import WARM_MU0, SolverOptions
 from coin_jax.planar import moment_scale
 
 # float32 accuracy bounds, relative to the moment scale (eta, kg m) and the reach (|h|, m)
@@ -25,6 +27,10 @@ def _targets(arm, count=256, seed=0):
 def test_options_follow_the_dtype():
     assert options_for_dtype(jnp.float64).tol < FLOAT32_TOL
     assert options_for_dtype(jnp.float32) == float32_options()
+    # float32 keeps the barrier above its resolution of the angles; a larger one is kept
+    assert options_for_dtype(jnp.float64).mu0 == WARM_MU0 < FLOAT32_MU0
+    assert float32_options().mu0 == FLOAT32_MU0
+    assert float32_options(SolverOptions(mu0=0.1)).mu0 == 0.1
 
 
 def test_float32_solve_matches_float64(planar4_table, tmp_path):

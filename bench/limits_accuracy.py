@@ -59,7 +59,8 @@ def coin_within_limits():
     arm = cj.PlanarArm.create([0.5, 0.5, 0.4, 0.3], [4, 3, 2, 1], joint_limits=[[-2.2, 2.2]] * 4)
     start = time.perf_counter()
     table = cj.train(arm, n_samples=80, n_seeds=128)
-    print(f"training 80 samples x 128 seeds on 7 rays: {time.perf_counter() - start:.1f} s")
+    print(f"training 80 samples x 128 seeds on {len(table.directions)} rays: "
+          f"{time.perf_counter() - start:.1f} s")
     targets = cj.planar.random_targets(arm, 1000, seed=8)
     _, run_s = cj.time_call(lambda t: cj.coin_solve(table, t), targets)
     sol = cj.coin_solve(table, targets)

@@ -4,10 +4,12 @@
         [--target-seed 2024] [--mu0 1e-2,1e-6,1e-8] [--repeats 4] [--table T.npz]
 
 `--arm`: an example robot (`spatial.urdf.EXAMPLE_ROBOTS`: panda, xarm7, ...), a spatial
-preset (spatial11, turntable4; with `--floor` their default table is an atlas above it) or
-`planar4-limited` (planar4 within +-2.2 rad, as docs/limits.md). The default table is trained
-(or loaded from `--table`, saved there when missing); the targets are reachable within the
-limits (`atlas.sample_targets`; planar: `planar.problem.random_targets`, the annulus) and above the floor; the
+preset (spatial11, turntable4: unlimited, so only with `--floor` is there a barrier to start;
+their default table is then an atlas above it) or `planar4-limited` (planar4 within +-2.2
+rad, as docs/limits.md). The default table is trained (or loaded from `--table`, which must
+be --arm's, saved there when missing); the spatial targets are reachable within the limits
+and above the floor (`atlas.sample_targets`), the planar ones uniform over the annulus
+(`planar.problem.random_targets`: some lie where the limits forbid them); the
 reference is a `--seeds` multistart (seed 1; training uses 0), which starts its random seeds
 at `COLD_MU0` whatever is measured here. Then `coin_solve` with `SolverOptions(mu0=M)` for
 each M: the share reaching the reference (`reaches_reference`, 1e-6 kg m spatial, 1e-7
@@ -42,26 +44,29 @@ def log(*args):
 
 
 def problem(args):
-    """(train, solve, reference, targets, tolerance) for --arm."""
+    """(arm, train, solve, reference, targets, tolerance) for --arm."""
     if args.arm == PLANAR:
         arm = cj.PlanarArm.create([0.5, 0.5, 0.4, 0.3], [4, 3, 2, 1],
                                   joint_limits=[[-2.2, 2.2]] * 4)
-        return (lambda: cj.train(arm, n_samples=80, n_seeds=128), cj.coin_solve,
+        return (arm, lambda: cj.train(arm, n_samples=80, n_seeds=128), cj.coin_solve,
                 lambda t: cj.multistart_solve(arm, t, n_seeds=args.seeds, seed=1),
                 random_targets(arm, args.targets, args.target_seed), 1e-7)
     chain = EXAMPLE_ROBOTS[args.arm].load() if args.arm in EXAMPLE_ROBOTS else \
         spatial.spatial_presets()[args.arm]
     targets = np.asarray(sample_targets(chain, args.targets, args.target_seed, args.floor))
-    return (lambda: spatial.train(chain, floor=args.floor), spatial.coin_solve,
+    return (chain, lambda: spatial.train(chain, floor=args.floor), spatial.coin_solve,
             lambda t: spatial.multistart_solve(chain, t, n_seeds=args.seeds, seed=1, chunk=4,
                                                floor=args.floor, progress=True),
             targets, 1e-6)
 
 
-def load_or_train(args, train, parser):
+def load_or_train(args, arm, train, parser):
     load = cj.load_table if args.arm == PLANAR else spatial.SpatialTable.load
     if args.table and os.path.exists(args.table):
-        table = load(args.table)
+        try:  # another arm's table, or not a table: the loader's one-line error
+            table = load(args.table, arm)
+        except ValueError as error:
+            parser.error(f"--table: {error}")
         if args.arm != PLANAR and table.floor != args.floor:
             parser.error(f"--table: {args.table} was trained with floor {table.floor}, "
                          f"not --floor {args.floor}")
@@ -71,7 +76,7 @@ def load_or_train(args, train, parser):
     log(f"trained in {time.perf_counter() - start:.1f} s")
     if args.table:
         table.save(args.table)
-    return load(args.table) if args.table else table
+    return table
 
 
 def main(argv=None):
@@ -91,9 +96,14 @@ def main(argv=None):
         p.error(f"--arm: expected {PLANAR}, an example robot or a spatial preset, got {args.arm!r}")
     if args.arm == PLANAR and args.floor is not None:
         p.error("--floor: spatial arms only")
-    mus = [float(m) for m in args.mu0.split(",")]
-    train, solve, reference, targets, tol = problem(args)
-    table = load_or_train(args, train, p)
+    try:
+        mus = [float(m) for m in args.mu0.split(",")]
+    except ValueError:
+        p.error(f"--mu0: expected comma-separated numbers, got {args.mu0!r}")
+    if not all(m > 0 for m in mus):
+        p.error(f"--mu0: expected positive values, got {args.mu0!r}")
+    arm, train, solve, reference, targets, tol = problem(args)
+    table = load_or_train(args, arm, train, p)
     log(f"reference: {len(targets)} targets x {args.seeds} seeds ...")
     ref = reference(targets)
     graded = np.asarray(ref.status) == cj.Status.CONVERGED

@@ -25,7 +25,7 @@ from .core.fallback import SolvePath
 from .core.fits import PolyFit, evaluate_fit
 from .core.precision import FLOAT32_TOL, float32_options, options_for_dtype
 from .core.selection import best_candidate, best_of, reaches_reference
-from .core.solution import STATUS_LABELS, Solution, SolverOptions, Status
+from .core.solution import COLD_MU0, STATUS_LABELS, WARM_MU0, Solution, SolverOptions, Status
 from .core.timing import time_call
 from .planar import (Base, PlanarArm, TrainingTable, absolute_to_relative, arm_from_dict,
                      candidate_starts, com_positions, constraint, feasible_seeds,
@@ -47,10 +47,10 @@ from .spatial import SpatialChain, SpatialTable, TippingAxis, load_urdf, track
 __version__ = "0.2.0"
 
 __all__ = [
-    "Base", "Case", "Eq17", "FLOAT32_TOL", "FRONT_DOMAIN_DEG", "PlanarArm", "PointAudit",
+    "Base", "COLD_MU0", "Case", "Eq17", "FLOAT32_TOL", "FRONT_DOMAIN_DEG", "PlanarArm", "PointAudit",
     "PolyFit", "STATUS_LABELS", "Scenario", "Solution", "SolvePath", "SolverOptions",
     "SpatialChain", "SpatialTable", "Status", "Summary", "TaskAudit", "TippingAxis",
-    "TrainingTable", "Trajectory", "WorkspaceAudit", "absolute_to_relative", "active_limits",
+    "TrainingTable", "Trajectory", "WARM_MU0", "WorkspaceAudit", "absolute_to_relative", "active_limits",
     "adaptive", "arm_from_dict", "audit_maps", "audit_point", "audit_report", "audit_task",
     "audit_tasks", "balancing_displacement", "best_candidate", "best_of", "candidate_starts",
     "case_study", "coin_solve", "coin_solve_differentiable", "coin_solve_sharded",

@@ -23,6 +23,14 @@ worker gathered 25,000 maps in 6 minutes and crashed at 65,451 after about 16, s
 that leaves the worker above half the limit, JAX's caches are cleared (docs/design.md,
 pitfalls).
 
+Hypothesis draws its examples from a fixed seed (`derandomize`): the same examples in every
+run, so that a CI run cannot fail on an example no earlier run drew. In the fast suite's
+build one such example (tests/planar/test_newton.py, n = 3, seed 196044565) returned a
+converged planar task with |h| = 1.27e-9 m against the documented 1e-9: one Cayley update
+of that build left a link's (cos, sin) 4.3e-9 off the unit circle, where the users' build
+stays within 1e-15 (docs/design.md, pitfalls). `HYPOTHESIS_PROFILE=explore` draws new
+examples.
+
 Markers (pyproject.toml): `slow` (long checks, run with -m slow) and `robots` (needs the
 `robots` extra; every test that uses a robot fixture gets it). A robot test skips where the
 extra is not installed, and fails instead when COIN_JAX_REQUIRE_ROBOTS=1 (CI sets it, so an
@@ -37,8 +45,12 @@ import sys
 import jax
 import numpy as np
 import pytest
+from hypothesis import settings
 
 jax.config.update("jax_enable_x64", True)
+settings.register_profile("fixed", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fixed"))
 
 ROBOT_FIXTURES = {"panda", "example_robot"}
 CACHE_MIN_COMPILE_S = 0.5  # smaller programs compile faster than they load

@@ -128,9 +128,9 @@ def test_top_map_script_rebuilds_the_tables_own_map(turntable4_table, tmp_path):
 
 @pytest.mark.slow
 def test_warm_barrier_script_grades_each_initial_barrier(tmp_path):
-    """bench/warm_barrier.py prints one row per initial barrier, the first graded against
-    itself (nothing above or below its own answers); an unknown arm and a table trained for
-    another floor are one-line errors."""
+    """bench/warm_barrier.py prints one row per initial barrier, and each barrier reaches the
+    solver; an unknown arm, a table of another floor or arm and a bad --mu0 are one-line
+    errors."""
     from coin_jax import spatial
     table = tmp_path / "t4_floor.npz"
     spatial.train(spatial.spatial_presets()["turntable4"], kind="atlas", n_samples=16,
@@ -143,10 +143,13 @@ def test_warm_barrier_script_grades_each_initial_barrier(tmp_path):
     rows = [line.split("|")[1:-1] for line in run.stdout.splitlines()
             if line.startswith("| ") and not line.startswith("| mu0")]
     assert [float(r[0]) for r in rows] == [1e-2, 1e-6]
-    assert rows[0][2].strip() == "0 / 0"
     for r in rows:
         assert 0 <= float(r[1].strip(" %")) <= 100 and float(r[3].split("/")[0]) > 0
+    # the barrier reaches the solver: above the floor it changes the iterations
+    assert rows[0][3] != rows[1][3]
     for bad, message in ((["--arm", "nosuch"], "--arm: expected"),
-                         (["--arm", "turntable4"], "was trained with floor -0.25")):
+                         (["--arm", "turntable4"], "was trained with floor -0.25"),
+                         (["--arm", "spatial11", "--floor", "-0.25"], "--table:"),
+                         (["--arm", "turntable4", "--floor", "-0.25", "--mu0", "x"], "--mu0:")):
         failed = subprocess.run(script + bad, capture_output=True, text=True, timeout=600)
         assert failed.returncode == 2 and message in failed.stderr.strip().splitlines()[-1]

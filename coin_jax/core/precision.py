@@ -18,8 +18,9 @@ from .solution import COLD_MU0, SolverOptions
 
 FLOAT32_TOL = 1e-6
 # the interior point's initial barrier in float32, at least: from the warm WARM_MU0 the
-# fraction-to-boundary rule (tau = 1 - mu) let slacks shrink below float32's resolution of
-# the angles, and 110 of the Franka Panda's 1,000 atlas targets ended singular (6 from 1e-2)
+# fraction-to-boundary rule (tau = max(0.99, 1 - mu)) let slacks shrink below float32's
+# resolution of the angles: 110 of the Franka Panda's 1,000 atlas targets ended singular
+# (6 from 1e-2)
 FLOAT32_MU0 = COLD_MU0
 
 

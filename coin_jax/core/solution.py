@@ -69,6 +69,7 @@ class SolverOptions:
         A COIN warm start, a trained optimum of a target nearby, begins near the end of the
         central path, so the barrier starts small there (WARM_MU0, the default); starts
         far from it (the multistart's random seeds) begin at COLD_MU0, in their options.
+        Newton from a start of your own that is not near an optimum: mu0=COLD_MU0.
     barrier_max_iter: the planar interior point's iteration cap (the barrier path needs more
         steps than plain Newton: planar4 within +-2.2 rad converges on 97.8 % of 1,000
         targets in 30 iterations, 99.5 % in 80); the spatial one uses max_iter.

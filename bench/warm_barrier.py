@@ -100,8 +100,10 @@ def main(argv=None):
         mus = [float(m) for m in args.mu0.split(",")]
     except ValueError:
         p.error(f"--mu0: expected comma-separated numbers, got {args.mu0!r}")
-    if not all(m > 0 for m in mus):
-        p.error(f"--mu0: expected positive values, got {args.mu0!r}")
+    if not all(m > 0 for m in mus) or len(set(mus)) < len(mus):
+        p.error(f"--mu0: expected distinct positive values, got {args.mu0!r}")
+    if min(args.targets, args.seeds, args.repeats) < 1:
+        p.error("--targets, --seeds, --repeats: expected >= 1")
     arm, train, solve, reference, targets, tol = problem(args)
     table = load_or_train(args, arm, train, p)
     log(f"reference: {len(targets)} targets x {args.seeds} seeds ...")

@@ -47,10 +47,11 @@ from .spatial import SpatialChain, SpatialTable, TippingAxis, load_urdf, track
 __version__ = "0.2.0"
 
 __all__ = [
-    "Base", "COLD_MU0", "Case", "Eq17", "FLOAT32_TOL", "FRONT_DOMAIN_DEG", "PlanarArm", "PointAudit",
-    "PolyFit", "STATUS_LABELS", "Scenario", "Solution", "SolvePath", "SolverOptions",
-    "SpatialChain", "SpatialTable", "Status", "Summary", "TaskAudit", "TippingAxis",
-    "TrainingTable", "Trajectory", "WARM_MU0", "WorkspaceAudit", "absolute_to_relative", "active_limits",
+    "Base", "COLD_MU0", "Case", "Eq17", "FLOAT32_TOL", "FRONT_DOMAIN_DEG", "PlanarArm",
+    "PointAudit", "PolyFit", "STATUS_LABELS", "Scenario", "Solution", "SolvePath",
+    "SolverOptions", "SpatialChain", "SpatialTable", "Status", "Summary", "TaskAudit",
+    "TippingAxis", "TrainingTable", "Trajectory", "WARM_MU0", "WorkspaceAudit",
+    "absolute_to_relative", "active_limits",
     "adaptive", "arm_from_dict", "audit_maps", "audit_point", "audit_report", "audit_task",
     "audit_tasks", "balancing_displacement", "best_candidate", "best_of", "candidate_starts",
     "case_study", "coin_solve", "coin_solve_differentiable", "coin_solve_sharded",

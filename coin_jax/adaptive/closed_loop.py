@@ -40,7 +40,7 @@ from .stability import (arm_moment, balancing_displacement, base_inertial_moment
                         second_difference, stability_margin, wrench_moment)
 
 # Newton inside the loop: continuation needs few iterations; the cap bounds a vmapped lane.
-# the barrier of its measurements (docs): the warm WARM_MU0 is not measured in the loop
+# the barrier of its measurements (docs/adaptive.md); WARM_MU0 is not measured in the loop
 LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=12, max_step=0.5, mu0=COLD_MU0)
 
 

@@ -50,7 +50,7 @@ from .support import (UP, SupportPolygon, edge_axes, edge_moments, margin_shift,
 # iterations for TIAGo's arm at a shoulder limit, so 12 (enough without limits) is not. A
 # larger cap (80) lets an update wander to another branch of optima, a jump of the posture
 # whose finite-difference inertial loads are spurious: a failed update holds the posture
-# the barrier of its measurements (docs): the warm WARM_MU0 is not measured in the loop
+# the barrier of its measurements (docs/mobile.md); WARM_MU0 is not measured in the loop
 LOOP_OPTIONS = SolverOptions(tol=1e-10, max_iter=30, max_step=0.5, mu0=COLD_MU0)
 MAX_JOINT_STEP = float("inf")
 

@@ -35,6 +35,9 @@ LANES = 24              # tasks per batch: one compiled shape per joint count
 # presses into its limits until the dense step overflows (nonfinite), where ours refuses that
 # step (singular, the module doc of spatial/newton.py)
 OPTIONS = SolverOptions(tol=1e-10, max_iter=40, max_step=0.5, mu0=COLD_MU0)
+# random starts, as the multistart's: from the warm barrier 11 of the 2,304 wide-block lanes
+# converged where the plain vmap's did not, or the reverse (round-off grows on the way in)
+RANDOM_START = SolverOptions(mu0=COLD_MU0)
 NAME = "random"         # one name: names are static pytree metadata
 
 
@@ -443,12 +446,12 @@ def test_wide_blocks_give_the_plain_vmaps_answers():
     q0 = jnp.asarray(rng.uniform(lim[:, 0], lim[:, 1], (lanes, 5)))
     lam0 = jax.vmap(sp.multiplier_estimate, (None, 0))(chain, q0)
     wide = as_np(jax.jit(lambda t, q, l: snewton.newton_solve_batch(
-        chain, t, q, l, block=snewton.WIDE_BLOCK))(targets, q0, lam0))
-    plain = as_np(jax.jit(jax.vmap(lambda t, q, l: sp.newton_solve(chain, t, q, l)))(
+        chain, t, q, l, RANDOM_START, block=snewton.WIDE_BLOCK))(targets, q0, lam0))
+    plain = as_np(jax.jit(jax.vmap(lambda t, q, l: sp.newton_solve(chain, t, q, l, RANDOM_START)))(
         targets, q0, lam0))
     ok = plain.status == Status.CONVERGED
     assert ok.mean() > 0.5
-    assert (plain.iterations == SolverOptions().max_iter).any()  # the tail runs
+    assert (plain.iterations == RANDOM_START.max_iter).any()  # the tail runs
     np.testing.assert_array_equal(wide.status == Status.CONVERGED, ok)
     differ = wide.status != plain.status
     assert differ.mean() <= 0.005

@@ -12,8 +12,8 @@ learn (`top_map.top_cells`), and on the held-out targets how many lose the best 
 lanes (the best of the lanes the map keeps is higher by more than `REFERENCE_TOL`, 1e-6 kg
 m, or none converged), the share of targets whose over-the-top pair still runs, Newton
 iterations per target summed over its lanes, and its slowest lane (what one target waits
-for); and whether the table's own map is the one of the default size, grid and growth. Progress on stderr; a
-Markdown table on stdout.
+for); and whether the table's own map is the one of the default size, grid and growth.
+Progress on stderr; a Markdown table on stdout.
 """
 
 from __future__ import annotations

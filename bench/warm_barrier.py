@@ -4,18 +4,18 @@
         [--target-seed 2024] [--mu0 1e-2,1e-6,1e-8] [--repeats 4] [--table T.npz]
 
 `--arm`: an example robot (`spatial.urdf.EXAMPLE_ROBOTS`: panda, xarm7, ...), a spatial
-preset (spatial11, turntable4: unlimited, so only with `--floor` is there a barrier to start;
-their default table is then an atlas above it) or `planar4-limited` (planar4 within +-2.2
-rad, as docs/limits.md). The default table is trained (or loaded from `--table`, which must
-be --arm's, saved there when missing); the spatial targets are reachable within the limits
-and above the floor (`atlas.sample_targets`), the planar ones uniform over the annulus
-(`planar.problem.random_targets`: some lie where the limits forbid them); the
+preset (spatial11, turntable4: unlimited, so only with `--floor` is there a barrier to
+start; their default table is then an atlas above it) or `planar4-limited` (planar4 within
++-2.2 rad, as docs/limits.md). The default table is trained (or loaded from `--table`, which
+must be --arm's, saved there when missing); the spatial targets are reachable within the
+limits and above the floor (`atlas.sample_targets`), the planar ones uniform over the
+annulus (`planar.problem.random_targets`: some lie where the limits forbid them); the
 reference is a `--seeds` multistart (seed 1; training uses 0), which starts its random seeds
 at `COLD_MU0` whatever is measured here. Then `coin_solve` with `SolverOptions(mu0=M)` for
-each M: the share reaching the reference (`reaches_reference`, 1e-6 kg m spatial, 1e-7
-planar), targets where M's answer is above / below the first M's, mean and max iterations,
-and the time per task (median of --repeats calls, the values of M alternating). Figures only,
-no assertions; progress on stderr, one row per M on stdout.
+each M: the share reaching the reference (`reaches_reference`, `REFERENCE_TOL` 1e-6 kg m
+spatial, 1e-7 planar), targets where M's answer is above / below the first M's, mean and max
+iterations, and the time per task (median of --repeats calls, the values of M alternating).
+Figures only, no assertions; progress on stderr, one row per M on stdout.
 """
 
 import argparse
@@ -31,12 +31,14 @@ import numpy as np  # noqa: E402
 
 import coin_jax as cj  # noqa: E402
 from coin_jax import reaches_reference, spatial  # noqa: E402
+from coin_jax.core.selection import REFERENCE_TOL  # noqa: E402
 from coin_jax.core.solution import SolverOptions  # noqa: E402
 from coin_jax.planar.problem import random_targets  # noqa: E402
 from coin_jax.spatial.atlas import sample_targets  # noqa: E402
 from coin_jax.spatial.urdf import EXAMPLE_ROBOTS  # noqa: E402
 
 PLANAR = "planar4-limited"
+PLANAR_TOL = 1e-7  # kg m: the planar limits checks' (bench/limits_accuracy.py, ETA_TOL)
 
 
 def log(*args):
@@ -50,14 +52,14 @@ def problem(args):
                                   joint_limits=[[-2.2, 2.2]] * 4)
         return (arm, lambda: cj.train(arm, n_samples=80, n_seeds=128), cj.coin_solve,
                 lambda t: cj.multistart_solve(arm, t, n_seeds=args.seeds, seed=1),
-                random_targets(arm, args.targets, args.target_seed), 1e-7)
+                random_targets(arm, args.targets, args.target_seed), PLANAR_TOL)
     chain = EXAMPLE_ROBOTS[args.arm].load() if args.arm in EXAMPLE_ROBOTS else \
         spatial.spatial_presets()[args.arm]
     targets = np.asarray(sample_targets(chain, args.targets, args.target_seed, args.floor))
     return (chain, lambda: spatial.train(chain, floor=args.floor), spatial.coin_solve,
             lambda t: spatial.multistart_solve(chain, t, n_seeds=args.seeds, seed=1, chunk=4,
                                                floor=args.floor, progress=True),
-            targets, 1e-6)
+            targets, REFERENCE_TOL)
 
 
 def load_or_train(args, arm, train, parser):

@@ -9,7 +9,7 @@ users run it). Targets as bench/spatial_newton.py. Timings: the min and median o
 devices ran side by side.
 
     python bench/spatial_devices.py [--devices 2] [--table T.npz | --train-samples 40
-        --train-seeds 128] [--targets 2000,10000] [--repeats 3] [--json OUT]
+        --train-seeds 64] [--targets 2000,10000] [--repeats 3] [--json OUT]
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def main(argv=None):
     parser.add_argument("--devices", type=int, default=2)
     parser.add_argument("--table", help="a saved spatial table (default: train spatial11)")
     parser.add_argument("--train-samples", type=int, default=40)
-    parser.add_argument("--train-seeds", type=int, default=128)
+    parser.add_argument("--train-seeds", type=int, default=64)
     parser.add_argument("--targets", default="2000,10000",
                         type=lambda s: [int(x) for x in s.split(",") if x])
     parser.add_argument("--repeats", type=int, default=3)

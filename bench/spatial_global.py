@@ -61,6 +61,7 @@ from coin_jax.core.selection import best_candidate  # noqa: E402
 from coin_jax.core.solution import SolverOptions  # noqa: E402
 from coin_jax.spatial.coin import CHUNK, coin_lanes  # noqa: E402
 from coin_jax.spatial.problem import lateral_axis  # noqa: E402
+from coin_jax.spatial.training import training_defaults  # noqa: E402
 
 ETA_TOL = 1e-6  # kg m, as reaches_reference
 BAND = (0.32, 0.93)  # target radii, fractions of the reach bound from the pitch joint
@@ -212,8 +213,8 @@ def main():
     p.add_argument("--target-seed", type=int, default=1, help="seed of the random targets")
     p.add_argument("--check-targets", type=int, default=200)
     p.add_argument("--check-seeds", type=int, default=128)
-    p.add_argument("--train-samples", type=int, default=40)
-    p.add_argument("--train-seeds", type=int, default=128)
+    p.add_argument("--train-samples", type=int, help="default: the library's for the arm")
+    p.add_argument("--train-seeds", type=int, help="default: the library's for the arm")
     p.add_argument("--rays", type=int, nargs=2, metavar=("ELEVATIONS", "AZIMUTHS"),
                    help="train on sphere_directions(ELEVATIONS, AZIMUTHS) (default: "
                         "spatial.train's rays)")
@@ -224,6 +225,8 @@ def main():
     p.add_argument("--json", metavar="OUT")
     args = p.parse_args()
     chain = load_chain(args.preset)
+    samples, seeds = training_defaults(chain)
+    args.train_samples, args.train_seeds = args.train_samples or samples, args.train_seeds or seeds
     log(f"{chain.name}: training {args.train_samples} radii x {args.train_seeds} seeds ...")
     start = time.perf_counter()
     rays = {} if args.rays is None else {"directions": spatial.sphere_directions(*args.rays)}

@@ -8,8 +8,10 @@ users run it). Targets as bench/spatial_newton.py. Timings: the min and median o
 --repeats calls after a compiling one; CPU/wall of the sharded calls shows whether the
 devices ran side by side.
 
-    python bench/spatial_devices.py [--devices 2] [--table T.npz | --train-samples 40
-        --train-seeds 64] [--targets 2000,10000] [--repeats 3] [--json OUT]
+    python bench/spatial_devices.py [--devices 2] [--table T.npz | --train-samples N
+        --train-seeds N] [--targets 2000,10000] [--repeats 3] [--json OUT]
+
+(without --table, spatial11 trained with the library's defaults or the given sizes)
 """
 
 from __future__ import annotations
@@ -73,8 +75,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--devices", type=int, default=2)
     parser.add_argument("--table", help="a saved spatial table (default: train spatial11)")
-    parser.add_argument("--train-samples", type=int, default=40)
-    parser.add_argument("--train-seeds", type=int, default=64)
+    parser.add_argument("--train-samples", type=int, help="default: the library's")
+    parser.add_argument("--train-seeds", type=int, help="default: the library's")
     parser.add_argument("--targets", default="2000,10000",
                         type=lambda s: [int(x) for x in s.split(",") if x])
     parser.add_argument("--repeats", type=int, default=3)
@@ -90,10 +92,13 @@ def main(argv=None):
         import jax
         jax.config.update("jax_enable_x64", True)
         from coin_jax import spatial
-        log(f"training spatial11 ({args.train_samples} radii x {args.train_seeds} seeds) ...")
+        from coin_jax.spatial.training import DEFAULTS
+        samples, seeds = args.train_samples or DEFAULTS["rays"][0], \
+            args.train_seeds or DEFAULTS["rays"][1]
+        log(f"training spatial11 ({samples} radii x {seeds} seeds) ...")
         table = os.path.join(tempfile.mkdtemp(prefix="spatial_devices_"), "spatial11.npz")
-        spatial.train(spatial.spatial_presets()["spatial11"], n_samples=args.train_samples,
-                      n_seeds=args.train_seeds).save(table)
+        spatial.train(spatial.spatial_presets()["spatial11"], n_samples=samples,
+                      n_seeds=seeds).save(table)
     runs = {}
     for devices in (1, args.devices):
         flags = os.environ.get("XLA_FLAGS", "")

@@ -11,7 +11,11 @@ with the multistart fallback. The reference's own quality is checked on a subsam
 `--check-seeds` multistart.
 
     python bench/spatial_global.py [--preset spatial11|turntable4|panda] [--targets 2000]
-        [--seeds 32] [--target-seed 1] [--rays ELEVATIONS AZIMUTHS] [--sweep] [--json OUT]
+        [--seeds 32] [--target-seed 1] [--rays ELEVATIONS AZIMUTHS] [--train-samples N]
+        [--train-seeds N] [--sweep] [--json OUT]
+
+The table is trained as `spatial.train` does (the presets a ray table of 40 radii x 64 seeds,
+the Panda an atlas of 2,048 samples x 32 seeds) unless --train-samples / --train-seeds say.
 
 `--sweep` grades warm-start configurations instead of the methods, on the same table, targets
 and reference: n_candidates 1..3 x over the top off / on x n_neighbours 0..2 of `coin_solve`,
@@ -225,9 +229,10 @@ def main():
     p.add_argument("--json", metavar="OUT")
     args = p.parse_args()
     chain = load_chain(args.preset)
-    samples, seeds = training_defaults(chain)
-    args.train_samples, args.train_seeds = args.train_samples or samples, args.train_seeds or seeds
-    log(f"{chain.name}: training {args.train_samples} radii x {args.train_seeds} seeds ...")
+    samples, seeds = training_defaults(chain)  # the library's, for the arm's kind of table
+    args.train_samples = args.train_samples or samples
+    args.train_seeds = args.train_seeds or seeds
+    log(f"{chain.name}: training {args.train_samples} samples x {args.train_seeds} seeds ...")
     start = time.perf_counter()
     rays = {} if args.rays is None else {"directions": spatial.sphere_directions(*args.rays)}
     table = spatial.train(chain, n_samples=args.train_samples, n_seeds=args.train_seeds,

@@ -6,7 +6,7 @@ step of coin_jax/spatial/newton.py per lane-iteration, the compacted batch
 Lanes: the COIN candidates of random targets (directions uniform on the sphere around the COIN
 centre, radii uniform in volume over 32 %..93 % of the reach from the pitch joint, as
 bench/spatial_global.py), `warm_starts` of a table of --train-samples radii x --train-seeds seeds on the default 22 rays
-(16 x 32 by default: enough for the step's cost; the default table, 40 x 128, has 2.5x the
+(16 x 32 by default: enough for the step's cost; the default table, 40 x 64, has 2.5x the
 samples that the nearest-sample search reads), all starts of
 `spatial.coin_solve`'s default (2 rays turned two ways, 2 nearest samples). One
 `jax.vmap(newton_solve)` over all lanes
@@ -292,7 +292,7 @@ def main(argv=None):
     parser.add_argument("--train-samples", type=int, default=16,
                         help="radii per ray of the table (the default table: 40)")
     parser.add_argument("--train-seeds", type=int, default=32,
-                        help="multistart seeds per sample (the default table: 128)")
+                        help="multistart seeds per sample (the default table: 64)")
     parser.add_argument("--tables", help="directory of saved tables (child process)")
     parser.add_argument("--json")
     args = parser.parse_args(argv)

@@ -153,3 +153,34 @@ def test_warm_barrier_script_grades_each_initial_barrier(tmp_path):
                          (["--arm", "turntable4", "--floor", "-0.25", "--mu0", "x"], "--mu0:")):
         failed = subprocess.run(script + bad, capture_output=True, text=True, timeout=600)
         assert failed.returncode == 2 and message in failed.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.slow
+def test_training_seeds_script_counts_the_seeds_reaching_the_multistart_optimum(tmp_path):
+    """bench/training_seeds.py: every kept sample's best is the multistart's answer with the
+    same seeds (`multistart_solve`, another code path), at least one and at most all seeds
+    reach it, and the printed fewest is the fewest; a planar or unknown arm is a one-line
+    error and exit 2."""
+    import json
+
+    import numpy as np
+    from coin_jax import spatial
+    out = tmp_path / "seeds.json"
+    script = [sys.executable, str(REPO / "bench" / "training_seeds.py")]
+    run = subprocess.run(script + ["--arm", "turntable4", "--samples", "6", "--seeds", "16",
+                                   "--rays", "3", "4", "--json", str(out)],
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr
+    res = json.loads(out.read_text())
+    kept, counts = np.array(res["kept"]), np.array(res["seeds_reaching"])
+    assert kept.any() and np.all((counts[kept] >= 1) & (counts[kept] <= 16))
+    assert f"fewest {counts[kept].min()} " in run.stdout and res["fewest"] == counts[kept].min()
+    chain = spatial.spatial_presets()["turntable4"]
+    targets = (spatial.coin_centre(chain) + np.array(res["radii"])[None, :, None]
+               * np.array(res["directions"])[:, None, :])
+    ref = spatial.multistart_solve(chain, targets.reshape(-1, 3), n_seeds=16, seed=0)
+    np.testing.assert_allclose(np.array(res["best_eta"])[kept],
+                               ref.eta.reshape(kept.shape)[kept], atol=1e-12)
+    for bad, message in ((["--arm", "planar4"], "is planar"), (["--arm", "nosuch"], "--arm:")):
+        failed = subprocess.run(script + bad, capture_output=True, text=True, timeout=600)
+        assert failed.returncode == 2 and message in failed.stderr.strip().splitlines()[-1]

@@ -747,13 +747,19 @@ def _multistart_starts(chain, target, key, n_seeds, axis):
     return q0, jax.vmap(multiplier_estimate, (None, 0, None))(chain, q0, axis)
 
 
-@jax.jit(static_argnames=("n_seeds", "options"))
-def _multistart_batch(chain, targets, key, n_seeds, options, axis, floor):
-    # every seed of every target is one lane of one compacted batch (`solve_lanes`): random
-    # seeds run 2-60 iterations, and a plain vmap ran every lane to the slowest
+def multistart_lanes(chain: SpatialChain, targets, key, n_seeds: int, options: SolverOptions,
+                     axis: TippingAxis, floor=None) -> Solution:
+    """Every seed of the multistart at every target (T, 3) (`multistart_seeds` from `key`),
+    a Solution (T, n_seeds, ...): one lane each of one compacted batch (`solve_lanes`; random
+    seeds run 2-60 iterations, and a plain vmap ran every lane to the slowest)."""
     q0, lam0 = map_blocks(lambda t: _multistart_starts(chain, t, key, n_seeds, axis),
                           (targets,), max(1, BLOCK // n_seeds))
-    return best_candidate(solve_lanes(chain, targets, q0, lam0, options, axis, floor))
+    return solve_lanes(chain, targets, q0, lam0, options, axis, floor)
+
+
+@jax.jit(static_argnames=("n_seeds", "options"))
+def _multistart_batch(chain, targets, key, n_seeds, options, axis, floor):
+    return best_candidate(multistart_lanes(chain, targets, key, n_seeds, options, axis, floor))
 
 
 def multistart_solve(chain: SpatialChain, targets, *, n_seeds: int = 128, seed: int = 0,

@@ -42,8 +42,9 @@ KINDS = ("rays", "atlas")
 # (n_samples, n_seeds) of `train`: samples per ray, or atlas samples in all. The atlas's
 # neighbour rounds make up for its few seeds (module doc of `atlas`); 2048 samples train the
 # 7-joint Panda in about a minute on 2 shared cores (bench/urdf_arms.py, docs/urdf.md). On
-# spatial11's and turntable4's default rays at least 35 of 128 seeds reached each sample's
-# optimum, so 64 miss one with a chance of about 1e-9 per sample at half the cost (docs/spatial.md)
+# spatial11's and turntable4's default rays at least 35 of 128 seeds reached each kept
+# sample's optimum, so 64 miss one with a chance of about 1e-9 per sample, with half the
+# multistart's lanes (training 0.60x; bench/training_seeds.py, docs/spatial.md)
 DEFAULTS = {"rays": (40, 64), "atlas": (2048, 32)}
 ATLAS_NEIGHBOURS = 8  # nearest samples each atlas sample is solved again from, per round
 
@@ -336,7 +337,8 @@ def _no_fits(n: int, degree: int) -> PolyFit:
                    np.zeros((0, 1, n + 3, degree + 1)), np.zeros((0, 1, n + 3)))
 
 
-def train_rays(chain: SpatialChain, *, n_samples: int = 40, n_seeds: int = 64,
+def train_rays(chain: SpatialChain, *, n_samples: int = DEFAULTS["rays"][0],
+               n_seeds: int = DEFAULTS["rays"][1],
                degree: int = 10, seed: int = 0, progress: bool = False, radii=None,
                directions=None, floor: float | None = None,
                map_targets: int = MAP_TARGETS) -> SpatialTable:

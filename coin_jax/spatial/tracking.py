@@ -33,19 +33,21 @@ from ..core.selection import best_candidate, best_of
 from ..core.solution import Solution, SolverOptions, Status
 from .atlas import solve_from
 from .coin import coin_minima, coin_solve, warm_starts
-from .newton import BLOCK, check_targets, floor_array, newton_solve
+from .newton import check_targets, floor_array, newton_solve
 from .problem import lateral_axis
 from .training import SpatialTable
 
 MODES = ("coin", "keyed", "continuation")
 KEY_STRIDE = 8  # waypoints per key in keyed mode (docs/spatial.md: 4 to 32 measured)
 # the lanes between the keys: one call of up to BETWEEN_CHUNK lanes (the default knot's 1,352
-# padded to 2,048 with NaN targets) in BLOCK-lane blocks, not the wide blocks a batch of 2,048
-# gets (`newton.lane_block`), after a first pass of BETWEEN_FIRST_PASS iterations: from a
-# neighbour's minimum 83 % of the lanes converge in 3-4, and the compacted tail finishes the 2 %
-# that run past 12 (0.88x the time of the earlier calls of 512 lanes, docs/spatial.md)
+# padded to 2,048 with NaN targets) in blocks of BETWEEN_BLOCK lanes, not the wide blocks a
+# batch of 2,048 gets (`newton.lane_block`), after a first pass of BETWEEN_FIRST_PASS
+# iterations: from a neighbour's minimum 83 % of the lanes converge in 3-4, and the compacted
+# tail finishes the 2 % that run past 12 (0.88x the time of the earlier calls of 512 lanes;
+# blocks of 16 instead of 64 then 0.91-0.92x, identical answers, docs/spatial.md)
 BETWEEN_CHUNK = 2048
 BETWEEN_FIRST_PASS = 4
+BETWEEN_BLOCK = 16
 
 
 def trefoil(n_points: int, centre, distance: float, size: float):
@@ -138,7 +140,7 @@ def _keyed(table: SpatialTable, points, options, axis, stride: int) -> Solution:
     q0 = np.where(second_slot[:, None], second.q[key], best.q[key])
     lam0 = np.where(second_slot[:, None], second.lam[key], best.lam[key])
     lanes = solve_from(table.arm, points[between[task]], q0[:, None], lam0[:, None], options,
-                       axis, BETWEEN_CHUNK, table.floor, BETWEEN_FIRST_PASS, BLOCK)
+                       axis, BETWEEN_CHUNK, table.floor, BETWEEN_FIRST_PASS, BETWEEN_BLOCK)
     # back to (B, 4) candidates; an unused slot is never chosen (`best_of`: slot 0 is used)
     grid = Solution(*(np.zeros((len(between), 4, *f.shape[1:]), f.dtype) for f in lanes))
     for g, f in zip(grid, lanes):

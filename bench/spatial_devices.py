@@ -92,13 +92,13 @@ def main(argv=None):
         import jax
         jax.config.update("jax_enable_x64", True)
         from coin_jax import spatial
-        from coin_jax.spatial.training import DEFAULTS
-        samples, seeds = args.train_samples or DEFAULTS["rays"][0], \
-            args.train_seeds or DEFAULTS["rays"][1]
+        from coin_jax.spatial.training import training_defaults
+        chain = spatial.spatial_presets()["spatial11"]
+        samples, seeds = training_defaults(chain)
+        samples, seeds = args.train_samples or samples, args.train_seeds or seeds
         log(f"training spatial11 ({samples} radii x {seeds} seeds) ...")
         table = os.path.join(tempfile.mkdtemp(prefix="spatial_devices_"), "spatial11.npz")
-        spatial.train(spatial.spatial_presets()["spatial11"], n_samples=samples,
-                      n_seeds=seeds).save(table)
+        spatial.train(chain, n_samples=samples, n_seeds=seeds).save(table)
     runs = {}
     for devices in (1, args.devices):
         flags = os.environ.get("XLA_FLAGS", "")
